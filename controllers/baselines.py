@@ -86,3 +86,7 @@ class LinearConsensusLaw:
 
     def __call__(self, t: float, p_bar: np.ndarray, p0: np.ndarray) -> np.ndarray:
         return -self.k * local_error(self.topology, p_bar, p0)
+
+    def slope(self, delta: np.ndarray) -> np.ndarray:
+        """|d u_i / d delta_i| per entry: k [1/s]."""
+        return np.full_like(delta, self.k)

@@ -92,6 +92,15 @@ class PTFLaw:
         delta = local_error(self.topology, p_bar, p0)
         return -self.c * (self.switching(delta) + sig(delta, self.alpha))
 
+    def slope(self, delta: np.ndarray) -> np.ndarray:
+        """Upper bound on |d u_i / d delta_i| per entry [1/s]: c (1/phi + alpha |delta|^(alpha - 1)).
+
+        Infinite for exact sgn, whose switching term has no bounded slope.
+        """
+        if self.sign == "sgn":
+            return np.full_like(delta, np.inf)
+        return self.c * (1.0 / self.boundary_layer + self.alpha * np.abs(delta) ** (self.alpha - 1.0))
+
 
 def neighbour_velocity_feedforward(topology: Topology, v: np.ndarray, v0: np.ndarray) -> np.ndarray:
     """Weighted mean of the velocities follower i receives: (sum_j a_ij v_j + b_i v_0) / (sum_j a_ij + b_i).

@@ -96,8 +96,7 @@ def check_feasibility(
 
 
 def predict_settling(
-    law,
-    topology,
+    flown,
     *,
     offsets: np.ndarray,
     follower_positions: np.ndarray,
@@ -105,33 +104,41 @@ def predict_settling(
     leader_velocity,
     speed_max: float,
     vspeed_max: float,
-    bandwidth: float,
+    accel_max: float,
+    inner,
     settle_tol: float,
     horizon: float,
     dt: float,
-    feedforward: str = "none",
+    substeps: int = 2,
 ) -> float:
-    """Settling time of a formation law on an envelope-limited model of the vehicles [s].
+    """Settling time of a realised law on an envelope-limited model of the vehicles [s].
 
-    Each follower is a single integrator whose velocity follows the (speed-limited)
-    command through a first-order lag of bandwidth ``bandwidth`` [rad/s] -- the inner
-    velocity loop reduced to its dominant pole (plus the leader's acceleration when it
-    is fed forward). No disturbance. The result is the first
-    time after which max_i |xi_i| stays <= settle_tol (inf if not within ``horizon``):
-    a cheap preview of what the vehicles can do, not a replacement for the simulation.
+    ``flown`` is a fresh :class:`ptf_mujoco.realise.Flown`, the same command object the
+    vehicles fly, evaluated every ``dt``. Each follower is a point mass under the
+    translational part of the inner loop ``inner`` (an ``InnerLoopDesign``), reduced to
+    what sets its large-signal response: the command clipped to the speed limits, the
+    velocity PI with setpoint weight 1 and its conditional anti-windup, the desired
+    horizontal acceleration clipped to ``accel_max`` (the tilt limit), and the closed
+    attitude loop as a first-order lag of its -3 dB bandwidth between desired and
+    actual acceleration. The leader flies its plan exactly; no disturbance. The result
+    is the first time after which max_i |xi_i| stays <= settle_tol (inf if not within
+    ``horizon``), checked against the simulation over the envelope sweep.
     """
-    from controllers.ptf import neighbour_velocity_feedforward
-
     n_steps = int(round(horizon / dt))
     t = np.arange(n_steps + 1) * dt
     p0 = leader_path(t)
     v0 = leader_velocity(t)
-    # with the leader-state feed-forward the inner loop also gets the leader's
-    # acceleration, which cancels the lag on the fed-forward part of the command
-    a0 = np.diff(v0, axis=0, append=v0[-1:]) if feedforward == "leader_state" else np.zeros_like(v0)
+    a0 = leader_velocity.derivative(t) if flown.uses_leader_acceleration else np.zeros_like(v0)
     p = np.array(follower_positions, dtype=float)
     v = np.zeros_like(p)
-    a = -np.expm1(-bandwidth * dt)
+    acc = np.zeros_like(p)
+    integ = np.zeros_like(p)
+    kp = np.asarray(inner.vel_kp, dtype=float)
+    ki = np.asarray(inner.vel_ki, dtype=float)
+    h = dt / substeps
+    att = -np.expm1(-min(inner.loops["roll"].bandwidth, inner.loops["pitch"].bandwidth) * h)
+    law = flown.law
+    flown.reset(p - offsets)
     sq = np.empty(n_steps + 1)  # max_i |xi_i|^2; the square root is taken once at the end
     for k in range(n_steps + 1):
         pb = p - offsets
@@ -139,16 +146,23 @@ def predict_settling(
         sq[k] = np.einsum("ij,ij->i", xi, xi).max()
         if k == n_steps:
             break
-        u = law(t[k], pb, p0[k])
-        if feedforward == "leader_state":
-            u += v0[k]
-        elif feedforward == "neighbour_velocity":
-            u += neighbour_velocity_feedforward(topology, v, v0[k])
-        h = np.hypot(u[:, 0], u[:, 1])
-        u[:, :2] *= (speed_max / np.maximum(h, speed_max))[:, None]
+        u = flown.command(t[k], dt, law, pb, p0[k], v, v0[k])
+        sh = np.hypot(u[:, 0], u[:, 1])
+        u[:, :2] *= (speed_max / np.maximum(sh, speed_max))[:, None]
         np.clip(u[:, 2], -vspeed_max, vspeed_max, out=u[:, 2])
-        v += a * (u - v) + a0[k]
-        p += dt * v
+        for _ in range(substeps):
+            err = u - v
+            want = kp * err + integ + a0[k]
+            ah = np.hypot(want[:, 0], want[:, 1])
+            hit = ah > accel_max
+            want[:, :2] *= (accel_max / np.maximum(ah, accel_max))[:, None]
+            np.clip(want[:, 2], -accel_max, accel_max, out=want[:, 2])
+            freeze = hit[:, None] & (err * want > 0)
+            freeze[:, 2] = False
+            integ += np.where(freeze, 0.0, ki * err * h)
+            acc += att * (want - acc)
+            v += h * acc
+            p += h * v
     err = np.sqrt(sq)  # sqrt is monotone and correctly rounded: sqrt of the max = max of the sqrts
     above = np.flatnonzero(err > settle_tol)
     if above.size == 0:

@@ -3,20 +3,27 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
-from controllers.design import PTFDesign, design_ptf
-from controllers.ptf import PTFLaw, neighbour_velocity_feedforward
+from controllers.design import PTFDesign
 
 from .errors import SimulationError
 from .metrics import Metrics, compute_metrics, min_separation
 from .plants import KinematicPlant
+from .realise import Flown, build_flown, design_for  # noqa: F401  (design_for: the CLI's design command)
 from .result import RunResult
 from .scenario import ControllerSpec, Scenario
+
+#: The feasibility verdict asks the preview's settling time to beat T_p by this factor:
+#: feasible iff (1 + FEASIBILITY_MARGIN) * predicted_settling <= T_p. The preview's
+#: error against the simulated settling time is within this margin over the envelope
+#: sweep (README, "Prescribed time on the vehicles").
+FEASIBILITY_MARGIN = 0.2
 
 
 @dataclass
@@ -27,9 +34,18 @@ class ControllerRun:
     result: RunResult
     metrics: Metrics
     design: PTFDesign | None
-    alpha: float | None  # the exponent flown (ptf)
-    c: float | None  # the gain flown (ptf)
+    flown: Flown
     extra: dict = field(default_factory=dict)  # plant-specific summary entries
+
+    @property
+    def alpha(self) -> float | None:
+        """The exponent flown (ptf)."""
+        return self.flown.alpha
+
+    @property
+    def c(self) -> float | None:
+        """The gain flown (ptf) [m/s]."""
+        return self.flown.c
 
     @property
     def ok(self) -> bool:
@@ -39,72 +55,12 @@ class ControllerRun:
     def summary(self) -> dict:
         d = {"controller": self.spec.kind, "label": self.spec.label, **self.metrics.to_dict()}
         if self.design is not None:
-            d["design"] = self.design.to_dict()
+            d["design"] = self.design.to_dict()  # Algorithm 1: what the paper guarantees for integrators
             d["alpha_flown"] = self.alpha
             d["c_flown"] = self.c
+        d["flown"] = self.flown.flown  # the gains that fly and the conditions that hold for them
         d.update(self.extra)
         return d
-
-
-def design_for(spec: ControllerSpec, scenario: Scenario) -> PTFDesign:
-    """Algorithm 1 for a "ptf" controller spec on the scenario's topology and bounds."""
-    return design_ptf(scenario.topology, tp=spec.tp, d_max=scenario.d_max,
-                      u0_max=scenario.u0_max, gamma=spec.gamma, alpha=spec.alpha)
-
-
-@dataclass(frozen=True)
-class Realisation:
-    """How a "ptf" law is realised on the plant (all derived, for the summary)."""
-
-    c: float  # gain flown [m/s]
-    alpha: float
-    boundary_layer: float | None  # tanh boundary layer [m]; None for exact sgn
-    outer_gain: float  # slope of the law at delta = 0 times rho(H) [rad/s]; inf for sgn
-    inner_bandwidth: float | None  # velocity-loop -3 dB bandwidth [rad/s] (vehicles only)
-    separation_required: float
-    separation_ok: bool | None  # outer_gain <= inner_bandwidth / separation
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-def realise_ptf(spec: ControllerSpec, scenario: Scenario, design: PTFDesign, inner_bandwidth: float | None):
-    """Gain, exponent and boundary layer of a "ptf" spec, and the time-scale check.
-
-    boundary_layer = "auto" places the tanh slope so that the outer loop's fastest
-    linearised mode, c / phi * rho(H), sits ``separation`` times below the inner
-    velocity loop's bandwidth: phi = c rho(H) separation / omega_v.
-    """
-    alpha = design.alpha[0] if spec.alpha_root == "low" else design.alpha[-1]
-    c = design.c if spec.c is None else spec.c
-    rho = float(np.max(np.abs(np.linalg.eigvals(scenario.topology.H))))
-    bl = spec.boundary_layer
-    if bl == "auto":
-        bl = c * rho * spec.separation / inner_bandwidth
-    sign = spec.sign
-    slope = np.inf if sign == "sgn" else c / bl
-    outer = slope * rho
-    ok = None if inner_bandwidth is None else bool(outer <= inner_bandwidth / spec.separation * (1 + 1e-9))
-    return Realisation(c=float(c), alpha=float(alpha), boundary_layer=None if sign == "sgn" else float(bl),
-                       outer_gain=float(outer), inner_bandwidth=inner_bandwidth,
-                       separation_required=spec.separation, separation_ok=ok)
-
-
-def build_law(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwidth: float | None = None):
-    """The law object for a spec; for "ptf" also its design and realisation."""
-    topo = scenario.topology
-    if spec.kind == "ptf":
-        design = design_for(spec, scenario)
-        r = realise_ptf(spec, scenario, design, inner_bandwidth)
-        law = PTFLaw(topo, c=r.c, alpha=r.alpha, sign=spec.sign, boundary_layer=r.boundary_layer)
-        return law, design, r
-    if spec.kind == "fixed_time":
-        return FixedTimeLaw(topo, **spec.params), None, None
-    if spec.kind == "tv_prescribed":
-        return TVPrescribedLaw(topo, eta=spec.params["eta"], t_pre=spec.params["t_pre"], dt=dt), None, None
-    if spec.kind == "linear":
-        return LinearConsensusLaw(topo, k=spec.params["k"]), None, None
-    raise ValueError(f"unknown controller kind {spec.kind!r}")  # pragma: no cover
 
 
 class _Measurement:
@@ -163,18 +119,38 @@ class _LawSchedule:
         return {"link_drops": out}
 
 
-def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, law, tp: float | None) -> dict:
+def _flown_for(scenario: Scenario, spec: ControllerSpec, plant, *, tp: float | None = None) -> Flown:
+    """A fresh :class:`Flown` for this spec on this plant (``tp`` replaces the spec's T_p)."""
+    if tp is not None and spec.kind == "ptf":
+        spec = dataclasses.replace(spec, tp=tp)
+    design = getattr(plant, "design", None)
+    inner_bw = None if design is None else float(design.loops["vel_xy"].bandwidth)
+    accel = None
+    if scenario.mujoco is not None:
+        accel = plant.params.gravity * math.tan(scenario.mujoco.tilt_max)
+    return build_flown(spec, scenario, dt=plant.dt, inner_bandwidth=inner_bw, accel_max=accel)
+
+
+def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: float | None) -> dict:
     """Can these vehicles reach the formation by T_p from these initial states?
 
-    Two necessary conditions: every follower can physically reach its moving slot by
-    T_p within the speed and tilt envelope, and the law itself, flown on an
-    envelope-limited model of the vehicles (speed limits, the inner velocity loop as a
-    first-order lag), settles by T_p. Either failing is reported, not hidden.
+    Two conditions, both checked before the vehicles fly:
+
+    - ``reach_time``: the earliest time every follower can physically be at its moving
+      slot within the speed and tilt envelope (necessary, whatever the law);
+    - ``predicted_settling``: the realised law -- the very command object that flies --
+      on an envelope-limited model of the vehicles (speed and acceleration limits, the
+      inner velocity loop as a first-order lag).
+
+    ``feasible`` is true iff reach_time <= T_p and (1 + FEASIBILITY_MARGIN) times the
+    predicted settling is <= T_p. ``min_feasible_tp`` is the smallest T_p for which the
+    verdict would say feasible from this start (inf when the preview never settles).
     """
     from .feasibility import check_feasibility, predict_settling
 
     mj = scenario.mujoco
     g = plant.params.gravity
+    accel = g * math.tan(mj.tilt_max)
 
     def path(t):
         return scenario.leader_position + scenario.leader_velocity.integral(t)
@@ -183,19 +159,34 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, law, tp:
     reach = check_feasibility(
         tp=tp if tp is not None else scenario.duration, follower_positions=scenario.follower_positions,
         offsets=scenario.offsets, leader_path=path, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
-        accel_max=g * np.tan(mj.tilt_max), horizon=horizon,
+        accel_max=accel, horizon=horizon,
     )
-    bw = float(plant.design.loops["vel_xy"].bandwidth)
-    predicted = predict_settling(
-        law, scenario.topology, offsets=scenario.offsets, follower_positions=scenario.follower_positions,
-        leader_path=path, leader_velocity=scenario.leader_velocity, speed_max=mj.speed_max,
-        vspeed_max=mj.vspeed_max, bandwidth=bw, settle_tol=scenario.settle_tol, horizon=horizon,
-        dt=mj.outer_dt, feedforward=spec.feedforward if spec.kind == "ptf" else "none",
-    )
+    def preview(t_p: float | None) -> float:
+        return predict_settling(
+            _flown_for(scenario, spec, plant, tp=t_p), offsets=scenario.offsets,
+            follower_positions=scenario.follower_positions, leader_path=path,
+            leader_velocity=scenario.leader_velocity, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
+            accel_max=accel, inner=plant.design, settle_tol=scenario.settle_tol, horizon=horizon, dt=mj.outer_dt,
+        )
+
+    predicted = preview(tp)
+    factor = 1.0 + FEASIBILITY_MARGIN
+    min_tp = max(reach.min_tp, factor * predicted)
+    if spec.kind == "ptf" and tp is not None and math.isfinite(min_tp) and min_tp > tp:
+        # the ptf gains depend on T_p: confirm the candidate with its own preview (a
+        # T_p above the requested one only makes the gains smaller, so this is only
+        # needed where the requested T_p is infeasible)
+        for _ in range(3):
+            again = max(reach.min_tp, factor * preview(min_tp))
+            if again <= min_tp * (1 + 1e-9):
+                break
+            min_tp = again
     d = reach.to_dict()
     d["reach_time"] = d.pop("min_tp")
     d["predicted_settling"] = predicted
-    d["feasible"] = bool(tp is not None and reach.min_tp <= tp and predicted <= tp)
+    d["margin"] = FEASIBILITY_MARGIN
+    d["min_feasible_tp"] = float(min_tp)
+    d["feasible"] = bool(tp is not None and reach.min_tp <= tp and factor * predicted <= tp)
     return d
 
 
@@ -207,17 +198,26 @@ def make_plant(scenario: Scenario):
     return MujocoPlant(scenario)
 
 
-def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None) -> ControllerRun:
-    """Fly one controller on a (reset) plant for the scenario's duration."""
+def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, before_flight=None) -> ControllerRun:
+    """Fly one controller on a (reset) plant for the scenario's duration.
+
+    On vehicles the feasibility verdict is computed before the flight; ``before_flight``,
+    when given, is called with (spec, verdict dict) then, so a caller can report an
+    infeasible T_p before anything flies.
+    """
     plant = plant if plant is not None else make_plant(scenario)
+    flown = _flown_for(scenario, spec, plant)
+    tp = spec.tp if spec.tp is not None else scenario.tp
+    verdict = None
+    if scenario.plant == "mujoco":
+        verdict = feasibility_report(scenario, spec, plant, tp)
+        if before_flight is not None:
+            before_flight(spec, verdict)
     if hasattr(plant, "configure"):
-        plant.configure(feedforward=spec.feedforward if spec.kind == "ptf" else "none")
+        plant.configure(feedforward="leader_state" if flown.setpoint_weight_one else "none")
     plant.reset()
     dt = plant.dt
-    design_inner = getattr(plant, "design", None)
-    inner_bw = None if design_inner is None else float(design_inner.loops["vel_xy"].bandwidth)
-    law, design, real = build_law(spec, scenario, dt=dt, inner_bandwidth=inner_bw)
-    feedforward = spec.feedforward if spec.kind == "ptf" else "none"
+    law, design = flown.law, flown.design
     measure = _Measurement(scenario, dt)
     laws = _LawSchedule(law, scenario)
     n_steps = int(round(scenario.duration / dt))
@@ -256,18 +256,16 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None) -> Cont
             store(j, sample_extras())
         j += 1
 
+    leader_acc = flown.uses_leader_acceleration
     for k in range(n_steps + 1):
         t = k * dt
         law_t = laws.at(t)
         pm, p0m, vm, v0m = measure(plant.follower_positions, plant.leader_position,
                                    plant.follower_velocity, plant.leader_velocity)
-        u = law_t(t, pm - offsets, p0m)
-        acc_ff = None
-        if feedforward == "neighbour_velocity":
-            u = u + neighbour_velocity_feedforward(law_t.topology, vm, v0m)
-        elif feedforward == "leader_state":
-            u = u + v0m
-            acc_ff = plant.leader_reference(t)[2]  # (3,): the same for every follower
+        if k == 0:
+            flown.reset(pm - offsets)
+        u = flown.command(t, dt, law_t, pm - offsets, p0m, vm, v0m)
+        acc_ff = plant.leader_reference(t)[2] if leader_acc else None  # (3,): the same for every follower
         sampled = k % stride == 0
         if sampled:
             take_sample(t, u)
@@ -303,23 +301,19 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None) -> Cont
     result = RunResult(controller=spec.kind, t=t_s[:j], leader_pos=lead_s[:j], follower_pos=pos_s[:j],
                        offsets=offsets, u=u_s[:j], follower_vel=vel_s[:j], leader_vel=lead_v[:j],
                        extras={k: v[:j] for k, v in extras.items()})
-    tp = spec.tp if spec.tp is not None else scenario.tp
     metrics = compute_metrics(result, settle_tol=scenario.settle_tol, tp=tp, energy=energy)
     extra: dict = {"status": "ok" if failure is None else "failed", "t_end": float(t_s[j - 1])}
     if failure is not None:
         extra["reason"] = failure
     if scenario.faults.any:
         extra["faults"] = laws.report()
-    if real is not None:
-        extra["realisation"] = real.to_dict()
     if scenario.plant == "mujoco":
-        extra["feasibility"] = feasibility_report(scenario, spec, plant, law, tp)
-        extra["feasible"] = extra["feasibility"]["feasible"]
+        extra["feasibility"] = verdict
+        extra["feasible"] = verdict["feasible"]
         extra["min_separation"] = min_separation(result)
         extra["saturation_fraction"] = float(plant.saturated_steps.sum() / max(1, plant.inner_steps * N))
         extra["mujoco_warnings"] = plant.warnings()
-    return ControllerRun(spec, result, metrics, design, None if real is None else real.alpha,
-                         None if real is None else real.c, extra)
+    return ControllerRun(spec, result, metrics, design, flown, extra)
 
 
 def run_scenario(scenario: Scenario, plant=None) -> list[ControllerRun]:

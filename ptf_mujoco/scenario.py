@@ -88,6 +88,11 @@ class ControllerSpec:
     feedforward: str = "none"  # "none", "neighbour_velocity" or "leader_state": beyond the paper (mujoco)
     separation: float = 3.0  # required inner/outer bandwidth ratio for boundary_layer = "auto"
     params: dict = field(default_factory=dict)  # gains of the baselines
+    realisation: str = "direct"  # "direct" or "reference" (ptf; see ptf_mujoco.realise)
+    reference_fraction: float = 0.5  # T_r / T_p of the reference layer (realisation = "reference")
+    reference_band: float | None = None  # reference lag behind a leader at u0_max [m]; None: settle_tol / 10
+    track_gain: float | None = None  # tracking slope [1/s]; None: inner bandwidth / separation
+    brake_fraction: float = 0.5  # share of g tan(tilt_max) the tracking law plans to brake with
 
 
 @dataclass(frozen=True)
@@ -340,7 +345,8 @@ _TOP_KEYS = ("name", "description", "plant", "dimension", "duration", "dt", "sam
              "safety", "inner_loop", "faults")
 _CONTROLLER_KEYS = {
     "ptf": ("kind", "label", "tp", "alpha", "gamma", "alpha_root", "sign", "boundary_layer",
-            "c", "feedforward", "separation"),
+            "c", "feedforward", "separation", "realisation", "reference_fraction", "reference_band",
+            "track_gain", "brake_fraction"),
     "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1"),
     "tv_prescribed": ("kind", "label", "eta", "t_pre"),
     "linear": ("kind", "label", "k"),
@@ -517,7 +523,8 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", overrides: dict | No
             if top.has(key):
                 raise top.err(key, "is only used by plant = 'mujoco'")
         for idx, spec in enumerate(controllers):
-            if spec.kind == "ptf" and (spec.boundary_layer == "auto" or spec.feedforward != "none"):
+            if spec.kind == "ptf" and spec.realisation == "direct" and (
+                    spec.boundary_layer == "auto" or spec.feedforward != "none"):
                 raise ScenarioError(file, f"controllers[{idx}]", "boundary_layer = 'auto' and feedforward "
                                     "need plant = 'mujoco' (they come from the inner loop)")
         mj = None
@@ -739,10 +746,30 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
         bl = "auto"
     else:
         bl = tab.float("boundary_layer", required=False, lo=0.0, lo_open=True)
-    if sign == "tanh" and bl is None:
+    if sign == "tanh" and bl is None and tab.data.get("realisation") != "reference":
         raise tab.err("boundary_layer", "missing: sign = 'tanh' needs a boundary layer", "a number > 0 [m] or 'auto'")
     c = tab.float("c", required=False, lo=0.0, lo_open=True)
     ff = tab.str("feedforward", "none", choices=("none", "neighbour_velocity", "leader_state"))
     sep = tab.float("separation", 3.0, lo=0.0, lo_open=True)
+    real = tab.str("realisation", "direct", choices=("direct", "reference"))
+    extra = {}
+    if real == "reference":
+        if sign != "tanh":
+            raise tab.err("sign", f"'{sign}' cannot drive reference states (their Euler substeps need a "
+                          "bounded slope)", "tanh")
+        if ff != "none":
+            raise tab.err("feedforward", f"'{ff}' is a direct-realisation option; the reference realisation "
+                          "feeds forward its own reference velocity", "none")
+        extra = dict(
+            reference_fraction=tab.float("reference_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0),
+            reference_band=tab.float("reference_band", required=False, lo=0.0, lo_open=True),
+            track_gain=tab.float("track_gain", required=False, lo=0.0, lo_open=True),
+            brake_fraction=tab.float("brake_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0),
+        )
+    else:
+        for key in ("reference_fraction", "reference_band", "track_gain", "brake_fraction"):
+            if tab.has(key):
+                raise tab.err(key, "is an option of realisation = 'reference'")
     return ControllerSpec("ptf", label, tp=tp, alpha=alpha, gamma=gamma, alpha_root=root,
-                          sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=sep)
+                          sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=sep,
+                          realisation=real, **extra)

@@ -1,0 +1,140 @@
+"""Two-layer realisation of a formation law on vehicles: reference states, then tracking.
+
+Layer 1 runs the formation law exactly on the model it was proved for. Every follower
+keeps a *reference state* r_i (formation-corrected, like p_bar_i = p_i - h_i), a single
+integrator driven by the law over the same graph:
+
+    dr_i/dt = u_i,   u = law(t, r, p_0)
+
+so follower i uses the references of the followers it receives from and, where
+b_i > 0, the leader's measured position. There is no disturbance on r (it is computed),
+so Theorem 1 of Ren et al. (Drones 2025, 9(7), 452) applies as stated: with Algorithm
+1's gains for a prescribed time T_r, max_i |r_i - p_0| reaches zero by T_r whatever the
+start, on any graph with a spanning tree, for a leader with |dp_0/dt|_inf <= u0_max.
+
+Layer 2 is local: each vehicle tracks its own reference with a velocity command
+
+    v_i = w_i + f(r_i - p_bar_i)
+
+where w_i is the reference's mean velocity over the law's interval (its feed-forward)
+and f is a braking-limited proportional law: f(e) = k e for |e| <= a / k^2 and
+|f(e)| = sqrt(2 a (|e| - a / (2 k^2))) beyond, the speed from which a vehicle with
+deceleration a stops at the reference (continuous, with slope k at the joint). A
+plain k e would command full speed until |e| = v_max / k and then overshoot: a
+vehicle that brakes at a needs v^2 / (2 a) to stop, more than v_max / k for the gains
+a quadrotor's inner loop allows.
+
+The reference integrators are advanced over each interval [t, t + dt] with p_0 held,
+by explicit Euler substeps no longer than ``h_max`` and, where the law is steep, no
+longer than 1 / (s max_i h_ii), s the law's largest slope d u / d delta there. For an
+M-matrix H that step keeps I - h S H a non-expansion in the infinity norm (S the
+diagonal of slopes), so the discrete reference inherits the law's monotone approach
+instead of oscillating about the slot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .graph import Topology
+
+
+def braking_gain(e: np.ndarray, k: float, a: float) -> np.ndarray:
+    """f(e): the braking-limited proportional tracking law, per row of e.
+
+    Parameters
+    ----------
+    e : (N, n) ndarray
+        Tracking errors r_i - p_bar_i [m].
+    k : float
+        Slope at zero [1/s].
+    a : float
+        Deceleration the vehicle is allowed to plan with [m/s^2].
+
+    Returns
+    -------
+    (N, n) ndarray
+        Velocity correction [m/s], parallel to e.
+    """
+    norm = np.sqrt(np.einsum("ij,ij->i", e, e))
+    e_lin = a / (k * k)
+    mag = np.where(norm <= e_lin, k * norm, np.sqrt(2.0 * a * np.maximum(norm - 0.5 * e_lin, 0.0)))
+    scale = np.divide(mag, norm, out=np.full_like(norm, k), where=norm > 0)
+    return e * scale[:, None]
+
+
+class ReferenceTracking:
+    """The two-layer realisation of ``law`` (see the module docstring).
+
+    Parameters
+    ----------
+    law : callable
+        ``law(t, p_bar, p0) -> u`` with a method ``slope(delta)`` giving an upper bound
+        on |d u_i / d delta_i| per entry [1/s] (the PTF law with tanh, linear consensus).
+    topology : Topology
+        The graph the law runs on (the same as the vehicles').
+    h_max : float
+        Longest Euler substep of the reference integrators [s].
+    track_gain : float
+        k of the tracking law [1/s].
+    brake_accel : float
+        a of the tracking law [m/s^2].
+    kernel : callable, optional
+        A compiled twin of :meth:`advance` for the PTF law with tanh
+        (``reference_kernel.advance_ptf_tanh``); the numpy code here is the reference.
+    """
+
+    def __init__(self, law, topology: Topology, *, h_max: float, track_gain: float,
+                 brake_accel: float, kernel=None):
+        if not h_max > 0:
+            raise ValueError(f"h_max = {h_max:g} s must be > 0")
+        if not track_gain > 0 or not brake_accel > 0:
+            raise ValueError("track_gain [1/s] and brake_accel [m/s^2] must be > 0")
+        self.law = law
+        self.topology = topology
+        self.h_max = float(h_max)
+        self.track_gain = float(track_gain)
+        self.brake_accel = float(brake_accel)
+        self.kernel = kernel
+        self.r = None
+        self.substeps = 0
+
+    def reset(self, p_bar: np.ndarray) -> None:
+        """Start the references at the vehicles' (measured) formation-corrected positions."""
+        self.r = np.array(p_bar, dtype=float)
+        self.substeps = 0
+
+    def advance(self, t: float, dt: float, p0: np.ndarray, law=None) -> np.ndarray:
+        """Integrate the references over [t, t + dt] with p0 held; their mean velocity (N, n) [m/s].
+
+        ``law`` replaces the constructor's for this interval (a graph with links dropped).
+        """
+        law = self.law if law is None else law
+        start = self.r.copy()
+        topo = law.topology
+        if self.kernel is not None:
+            self.substeps += self.kernel(topo.H, topo.leader_links, self.r, np.asarray(p0, dtype=float),
+                                         law.c, law.alpha, law.boundary_layer, self.h_max, dt)
+            return (self.r - start) / dt
+        H, b = topo.H, topo.leader_links[:, None]
+        dmax = float(np.diag(H).max())
+        r, s = self.r, 0.0
+        while s < dt * (1.0 - 1e-12):
+            delta = H @ r - b * p0
+            steep = float(law.slope(delta).max()) * dmax
+            h = min(dt - s, self.h_max, 1.0 / steep if steep > 0 else np.inf)
+            r = r + h * law(t + s, r, p0)
+            s += h
+            self.substeps += 1
+        self.r = r
+        return (r - start) / dt
+
+    def __call__(self, t: float, dt: float, p_bar: np.ndarray, p0: np.ndarray, law=None) -> np.ndarray:
+        """Velocity commands (N, n) [m/s] for the interval [t, t + dt] from measured p_bar and p0."""
+        correction = braking_gain(self.r - p_bar, self.track_gain, self.brake_accel)
+        return self.advance(t, dt, p0, law) + correction
+
+    def reference_error(self, p0: np.ndarray) -> np.ndarray:
+        """(N,) |r_i - p_0| [m]: how far layer 1 is from the formation."""
+        d = self.r - p0
+        return np.sqrt(np.einsum("ij,ij->i", d, d))

@@ -1,0 +1,211 @@
+"""How a formation law is realised on a plant: what the followers' command is, per interval.
+
+Two realisations of a "ptf" controller (``realisation`` in the scenario):
+
+- ``"direct"``: the law's output is the velocity command, u = law(t, p_bar, p_0), with
+  the options of earlier versions (``c`` override, tanh with ``boundary_layer``,
+  ``feedforward``). On the kinematic plant this is exactly the paper's closed loop.
+- ``"reference"``: the two-layer realisation of :mod:`controllers.reference`. The law
+  runs, with Algorithm 1's gains for T_r = ``reference_fraction`` T_p, on reference
+  states exchanged over the graph; each vehicle tracks its own reference within its
+  braking envelope. Theorem 1 holds for the references as proved (they are single
+  integrators with no disturbance); what is left to the vehicles is tracking, whose
+  time the feasibility preview predicts.
+
+Every other kind (fixed_time, tv_prescribed, linear) flies directly.
+The same :class:`Flown` object serves the run loop and the feasibility preview, so the
+preview flies exactly the command the vehicles get.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
+from controllers.design import PTFDesign, design_ptf
+from controllers.ptf import PTFLaw, neighbour_velocity_feedforward
+from controllers.reference import ReferenceTracking
+
+from .scenario import ControllerSpec, Scenario
+
+
+def design_for(spec: ControllerSpec, scenario: Scenario, *, tp: float | None = None,
+               d_max: float | None = None) -> PTFDesign:
+    """Algorithm 1 for a "ptf" controller spec on the scenario's topology and bounds.
+
+    ``tp`` and ``d_max`` replace the spec's T_p and the scenario's d_max (the reference
+    layer is designed for its own T_r and has no disturbance).
+    """
+    return design_ptf(scenario.topology, tp=spec.tp if tp is None else tp,
+                      d_max=scenario.d_max if d_max is None else d_max,
+                      u0_max=scenario.u0_max, gamma=spec.gamma, alpha=spec.alpha)
+
+
+def theorem1_conditions(design: PTFDesign, c: float, alpha: float) -> dict:
+    """Theorem 1's conditions for gains (c, alpha) on the design's graph and bounds.
+
+    phi = c lambda_min(H_bar) / 2 - epsilon must be > 0 and alpha > 1. The fixed-time
+    bound of Corollary 1 scales as 1 / c for the flown c (the design's gives T_p).
+    """
+    phi = 0.5 * c * design.lambda_min_H_bar - design.epsilon
+    return {"phi": float(phi), "alpha": float(alpha), "epsilon": float(design.epsilon),
+            "holds": bool(phi > 0 and alpha > 1)}
+
+
+def _rho(scenario: Scenario) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(scenario.topology.H))))
+
+
+def leader_gain(topology) -> float:
+    """max_i (H^-1 1)_i: how much of a leader speed u0 a linearised law keeps as lag per unit gain."""
+    return float(np.linalg.solve(topology.H, np.ones(topology.n_followers)).max())
+
+
+@dataclass
+class Flown:
+    """One controller as it flies: the law, its realisation, and the summary of both."""
+
+    kind: str
+    law: object
+    design: PTFDesign | None
+    realisation: str  # "direct" or "reference"
+    flown: dict  # gains and conditions that actually hold (for the summary)
+    feedforward: str = "none"  # direct realisation only
+    tracker: ReferenceTracking | None = None
+    extra_info: dict = field(default_factory=dict)
+
+    @property
+    def alpha(self) -> float | None:
+        return self.flown.get("alpha")
+
+    @property
+    def c(self) -> float | None:
+        return self.flown.get("c")
+
+    @property
+    def uses_leader_acceleration(self) -> bool:
+        return self.realisation == "direct" and self.feedforward == "leader_state"
+
+    @property
+    def setpoint_weight_one(self) -> bool:
+        """Whether the followers' inner loop should take the command unfiltered (b = 1).
+
+        True where the command is a smooth trajectory of its own: the leader-state
+        feed-forward, and the reference realisation's tracking command.
+        """
+        return self.feedforward == "leader_state" or self.realisation == "reference"
+
+    def reset(self, p_bar: np.ndarray) -> None:
+        if self.tracker is not None:
+            self.tracker.reset(p_bar)
+
+    def command(self, t: float, dt: float, law, p_bar: np.ndarray, p0: np.ndarray,
+                v: np.ndarray, v0: np.ndarray) -> np.ndarray:
+        """Velocity commands (N, n) [m/s] for [t, t + dt] from what the followers measure.
+
+        ``law`` is the law on the graph in force at t (links may drop out).
+        """
+        if self.tracker is not None:
+            return self.tracker(t, dt, p_bar, p0, law=law)
+        u = law(t, p_bar, p0)
+        if self.feedforward == "neighbour_velocity":
+            u = u + neighbour_velocity_feedforward(law.topology, v, v0)
+        elif self.feedforward == "leader_state":
+            u = u + v0
+        return u
+
+
+def _kernel_for(law):
+    """The compiled reference step for ``law``, or None (numpy, the reference code)."""
+    if not (isinstance(law, PTFLaw) and law.sign == "tanh") or os.environ.get("PTF_MUJOCO_NO_JIT"):
+        return None
+    try:
+        from controllers.reference_kernel import advance_ptf_tanh
+    except ImportError:
+        return None
+    return advance_ptf_tanh
+
+
+def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
+                inner_bandwidth: float | None = None, accel_max: float | None = None) -> Flown:
+    """The law of a spec and its realisation.
+
+    ``inner_bandwidth`` [rad/s] is the velocity loop's -3 dB bandwidth and ``accel_max``
+    [m/s^2] the largest horizontal acceleration the tilt limit allows (vehicles only).
+    """
+    topo = scenario.topology
+    if spec.kind == "fixed_time":
+        return Flown(spec.kind, FixedTimeLaw(topo, **spec.params), None, "direct", dict(spec.params))
+    if spec.kind == "tv_prescribed":
+        law = TVPrescribedLaw(topo, eta=spec.params["eta"], t_pre=spec.params["t_pre"], dt=dt)
+        return Flown(spec.kind, law, None, "direct", dict(spec.params))
+    if spec.kind == "linear":
+        return Flown(spec.kind, LinearConsensusLaw(topo, k=spec.params["k"]), None, "direct", dict(spec.params))
+    if spec.realisation == "reference":
+        return _reference(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
+    return _direct(spec, scenario, inner_bandwidth=inner_bandwidth)
+
+
+def _direct(spec: ControllerSpec, scenario: Scenario, *, inner_bandwidth: float | None) -> Flown:
+    """The law's output as the command (with the scenario's c, smoothing and feed-forward)."""
+    design = design_for(spec, scenario)
+    alpha = design.alpha[0] if spec.alpha_root == "low" else design.alpha[-1]
+    c = design.c if spec.c is None else spec.c
+    rho = _rho(scenario)
+    bl = spec.boundary_layer
+    if bl == "auto":
+        bl = c * rho * spec.separation / inner_bandwidth
+    slope = math.inf if spec.sign == "sgn" else c / bl
+    outer = slope * rho
+    ok = None if inner_bandwidth is None else bool(outer <= inner_bandwidth / spec.separation * (1 + 1e-9))
+    law = PTFLaw(scenario.topology, c=c, alpha=alpha, sign=spec.sign,
+                 boundary_layer=None if spec.sign == "sgn" else bl)
+    flown = {
+        "realisation": "direct", "c": float(c), "alpha": float(alpha),
+        "boundary_layer": None if spec.sign == "sgn" else float(bl),
+        "outer_gain": float(outer), "inner_bandwidth": inner_bandwidth,
+        "separation_required": spec.separation, "separation_ok": ok,
+        "feedforward": spec.feedforward,
+        "theorem1": theorem1_conditions(design, c, alpha),
+    }
+    return Flown("ptf", law, design, "direct", flown, feedforward=spec.feedforward)
+
+
+def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwidth: float | None,
+               accel_max: float | None) -> Flown:
+    """The two-layer realisation: Algorithm 1 on reference states, braking-limited tracking."""
+    topo = scenario.topology
+    t_ref = spec.reference_fraction * spec.tp
+    design = design_for(spec, scenario, tp=t_ref, d_max=0.0)  # references carry no disturbance
+    alpha = design.alpha[0] if spec.alpha_root == "low" else design.alpha[-1]
+    c = design.c if spec.c is None else spec.c
+    g = leader_gain(topo)
+    u0 = max(scenario.u0_max, 1e-3)
+    band = spec.reference_band if spec.reference_band is not None else 0.1 * scenario.settle_tol
+    # inside the tanh layer the law is linear with gain c / phi: a leader at u0 then
+    # leaves a lag (phi / c) (H^-1 1)_i u0 per follower; phi puts it at ``band``
+    phi = c * band / (g * u0) if spec.boundary_layer in (None, "auto") else float(spec.boundary_layer)
+    law = PTFLaw(topo, c=c, alpha=alpha, sign="tanh", boundary_layer=phi)
+    dmax = float(np.diag(topo.H).max())
+    h_max = min(dt, phi / (c * dmax))
+    if inner_bandwidth is None:  # kinematic plant: tracking of a single integrator
+        track, brake = 1.0 / dt / 2.0, math.inf
+    else:
+        track = inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
+        brake = spec.brake_fraction * accel_max
+    tracker = ReferenceTracking(law, topo, h_max=h_max, track_gain=track,
+                                brake_accel=brake if math.isfinite(brake) else 1e12, kernel=_kernel_for(law))
+    flown = {
+        "realisation": "reference", "c": float(c), "alpha": float(alpha),
+        "reference": {
+            "tp": float(t_ref), "c": float(c), "alpha": float(alpha), "boundary_layer": float(phi),
+            "band": float(phi / c * g * u0), "substep_max": float(h_max),
+            "theorem1": theorem1_conditions(design, c, alpha),
+        },
+        "tracking": {"gain": float(track), "brake_accel": float(brake), "inner_bandwidth": inner_bandwidth},
+    }
+    return Flown("ptf", law, design, "reference", flown, tracker=tracker)
