@@ -21,7 +21,8 @@ from controllers.ptf import PTFLaw, local_error, neighbour_velocity_feedforward,
 from ptf_mujoco.feasibility import check_feasibility, reach_distance
 from ptf_mujoco.metrics import compute_metrics, min_separation, sampling_band, settling_time
 from ptf_mujoco.result import RunResult
-from ptf_mujoco.runner import _Measurement, design_for, realise_ptf
+from ptf_mujoco.realise import build_flown
+from ptf_mujoco.runner import _Measurement
 from ptf_mujoco.scenario import FaultSpec, Sinusoid, load_scenario
 
 ROUND = 1e-12  # rounding bound for O(1..100) operands evaluated in a different order (see module doc)
@@ -376,34 +377,22 @@ def test_on_a_one_follower_graph_eq19_rises_to_its_supremum_with_one_root_per_ga
     assert d.gamma_max == pytest.approx(1 / 3, rel=1e-9)  # analytic value; allows a numerical limit to 1e-9
 
 
-# ============================================================================ 6. runner.realise_ptf
+# ============================================================================ 6. realise: the direct realisation
 @pytest.fixture(scope="module")
 def hexagon():
     return load_scenario(SCENARIOS / "hexagon_case1.toml")
 
 
-def test_auto_boundary_layer_puts_the_outer_loop_separation_times_below_the_inner_loop(hexagon):
-    spec = hexagon.controllers[0]
-    assert spec.sign == "tanh" and spec.boundary_layer == "auto" and spec.c == 1.0
-    spec = dataclasses.replace(spec, separation=2.5)
-    design = design_for(spec, hexagon)
-    rho = np.abs(np.linalg.eigvals(PAPER_H)).max()  # spectral radius of H
-    inner = 7.4
-    r = realise_ptf(spec, hexagon, design, inner)
-    assert r.c == 1.0 and r.alpha == 1.5
-    assert r.boundary_layer == pytest.approx(1.0 * rho * 2.5 / inner, rel=ROUND)
-    # outer = c / phi * rho(H) = inner / separation by construction
-    assert r.outer_gain == pytest.approx(1.0 / r.boundary_layer * rho, rel=ROUND)
-    assert r.outer_gain == pytest.approx(inner / 2.5, rel=ROUND)
-    assert r.separation_ok is True and r.separation_required == 2.5 and r.inner_bandwidth == inner
-
-
-def test_sgn_realisation_has_infinite_outer_gain_and_fails_the_separation_check(hexagon):
-    spec = dataclasses.replace(hexagon.controllers[0], sign="sgn")
-    r = realise_ptf(spec, hexagon, design_for(spec, hexagon), 7.4)
-    assert r.outer_gain == math.inf
-    assert r.separation_ok is False
-    assert r.boundary_layer is None
+def test_published_sgn_law_has_infinite_outer_gain_and_fails_the_separation_check():
+    paper = load_scenario(SCENARIOS / "hexagon_paper_gains.toml")
+    f = build_flown(paper.controllers[0], paper, dt=0.01, inner_bandwidth=7.4, accel_max=6.87)
+    assert f.realisation == "direct" and f.flown["outer_gain"] == math.inf
+    assert f.flown["separation_ok"] is False
+    assert f.flown["boundary_layer"] is None
+    # Theorem 1 holds for the published gains on the integrator model: phi = c lambda_min(H_bar)/2 - eps
+    # with c = 222.44, lambda_min(H_bar) = 1.79048, eps = 13.667 (README, Algorithm 1 figures)
+    assert f.flown["theorem1"]["phi"] == pytest.approx(222.442 * 1.79048 / 2 - 13.667, rel=1e-4)
+    assert f.flown["theorem1"]["holds"] is True
 
 
 # ============================================================================ 7. runner._Measurement
