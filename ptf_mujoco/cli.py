@@ -1,4 +1,4 @@
-"""Command line: ``ptf-mujoco design | run | vehicle | view``.
+"""Command line: ``ptf-mujoco design | run | table | sweep | vehicle | view``.
 
 Errors a user can cause (a bad scenario, an infeasible design) print one line
 ``ptf-mujoco: error: FILE: FIELD: problem (valid: ...)`` and exit with status 2.
@@ -45,6 +45,18 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--windows", type=_windows, metavar="T0,T1,...",
                    help="also give max_i |xi_i| over each window [T0, T1), [T1, T2), ... [s]")
 
+    s = sub.add_parser("sweep", help="fly a base scenario from many random starts over a grid of variants "
+                       "(Monte-Carlo envelope; see docs/sweep.md)")
+    s.add_argument("sweep", type=Path, help="sweep TOML file")
+    s.add_argument("--out", type=Path, help="output folder (default: out/sweeps/<sweep name>)")
+    s.add_argument("--workers", type=_positive, help="parallel runs (default: the CPUs available)")
+    s.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local worker processes, or Ray tasks (needs the 'cluster' extra)")
+    s.add_argument("--address", help="Ray cluster address HOST:PORT (default: start a local Ray)")
+    s.add_argument("--samples", type=_positive, help="replace the sweep file's number of starts per group")
+    s.add_argument("--resume", action="store_true", help="fly only the runs missing from DIR/runs.csv")
+    s.add_argument("--force", action="store_true", help="delete the results already in the output folder")
+
     w = sub.add_parser("view", help="open a recording in the rerun viewer")
     w.add_argument("recording", type=Path, help=".rrd file written by `run`")
 
@@ -65,6 +77,16 @@ def _windows(text: str) -> list[float]:
     return edges
 
 
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (valid: an integer >= 1)") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is out of range (valid: an integer >= 1)")
+    return value
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -76,11 +98,16 @@ def _seed(text: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    # Ctrl-C must interrupt even when the parent shell ignores SIGINT (background jobs, CI)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     args = _parser().parse_args(argv)
     from .errors import PTFError
 
     try:
-        commands = {"design": _design, "run": _run, "vehicle": _vehicle, "table": _table, "view": _view}
+        commands = {"design": _design, "run": _run, "vehicle": _vehicle, "table": _table, "view": _view,
+                    "sweep": _sweep}
         return commands[args.command](args)
     except PTFError as exc:
         print(f"ptf-mujoco: error: {exc}", file=sys.stderr)
@@ -143,7 +170,7 @@ def _versions() -> dict:
     from importlib import metadata
 
     out = {}
-    for dist in ("ptf-mujoco", "mujoco", "numpy", "scipy", "control", "rerun-sdk"):
+    for dist in ("ptf-mujoco", "mujoco", "numpy", "scipy", "control", "rerun-sdk", "numba"):
         try:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
@@ -264,7 +291,7 @@ def _table_row(label: str, m) -> str:
 
 def _table(args) -> int:
     from .metrics import max_error
-    from .runner import run_scenario
+    from .runner import make_plant, run_controller
     from .scenario import load_scenario
 
     scenarios = [load_scenario(p) for p in args.scenarios]  # validate all before running any
@@ -274,9 +301,17 @@ def _table(args) -> int:
            "| RMS error after T_p [m] | energy [m^2/s] |"
     head += "".join(f" max error {a:g}-{b:g} s [m] |" for a, b in windows)
     print(head)
-    print("|---" * (8 + len(windows)) + "|")
+    print("|---" * (8 + len(windows)) + "|", flush=True)
+    from tqdm import tqdm
+
+    bar = tqdm(total=sum(len(sc.controllers) for sc in scenarios), unit="run", file=sys.stderr,
+               disable=not sys.stderr.isatty(), dynamic_ncols=True)
     for sc in scenarios:
-        for r in run_scenario(sc):
+        plant = make_plant(sc)
+        for spec in sc.controllers:
+            bar.set_description(f"{sc.name}/{spec.label}")
+            r = run_controller(sc, spec, plant)
+            bar.update(1)
             m = r.metrics
             row = (f"| {sc.name} | {sc.plant} | {r.spec.label} | {_fmt(m.tp)} | {_fmt(m.settling_time)} | "
                    f"{_fmt(m.max_error_after_tp, '.3f')} | {_fmt(m.rms_error_after_tp, '.3f')} | {_fmt(m.energy)} |")
@@ -285,8 +320,17 @@ def _table(args) -> int:
                 for a, b in windows:
                     sel = (t >= a - 1e-9) & (t < b - 1e-9) if b < t[-1] + 1e-9 else (t >= a - 1e-9)
                     row += f" {_fmt(float(e[sel].max()) if sel.any() else None, '.3f')} |"
-            print(row, flush=True)
+            bar.write(row, file=sys.stdout)
+            sys.stdout.flush()
+    bar.close()
     return 0
+
+
+def _sweep(args) -> int:
+    from .sweep import run_sweep
+
+    return run_sweep(args.sweep, out=args.out, workers=args.workers, backend=args.backend, address=args.address,
+                     samples=args.samples, resume=args.resume, force=args.force)
 
 
 def _view(args) -> int:

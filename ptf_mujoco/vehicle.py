@@ -12,6 +12,7 @@ State conventions (MuJoCo free joint, checked in ``tests/test_model.py``):
 
 from __future__ import annotations
 
+import copy
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,11 +52,24 @@ def load_model(path: str | Path | None = None) -> mujoco.MjModel:
     path = Path(DEFAULT_MODEL if path is None else path)
     if not path.is_file():
         raise ScenarioError(path, "model", "file not found")
-    try:
-        return mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
-        detail = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
-        raise ScenarioError(path, "model", f"does not compile: {detail}") from None
+    # Compiled once per process and file version; every caller gets its own copy (plants
+    # set options such as the timestep on theirs). A copy costs a fifth of a compile.
+    # Files included by the MJCF are not part of the key.
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    cached = _MODEL_CACHE.get(key)
+    if cached is None:
+        try:
+            cached = mujoco.MjModel.from_xml_path(str(path))
+        except ValueError as exc:
+            detail = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+            raise ScenarioError(path, "model", f"does not compile: {detail}") from None
+        _MODEL_CACHE.clear()  # keep one model: a sweep loads the same file again and again
+        _MODEL_CACHE[key] = cached
+    return copy.copy(cached)
+
+
+_MODEL_CACHE: dict = {}
 
 
 def _quat_to_mat(quat: np.ndarray) -> np.ndarray:

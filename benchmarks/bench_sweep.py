@@ -1,0 +1,125 @@
+"""Speed of ``ptf-mujoco sweep`` on the hexagon: per-run fixed cost, worker scaling, real-time factor.
+
+    python benchmarks/bench_sweep.py [--samples 6] [--repeats 3] [--workers 2]
+
+Three measurements, all within this one run of the script (the ratios are what count):
+
+1. Fixed cost per run. A worker flies every run as: build the run's scenario (deep copy
+   and ``parse_scenario``), construct the plant, ``run_controller``, format the row.
+   With T(D) the median wall time of that for a hexagon run of D simulated seconds,
+   the cost that does not grow with D is F = T(D1) - D1 (T(D2) - T(D1)) / (D2 - D1),
+   D2 = 20 s, D1 = max(T_p + 1, 5) s (at or above T_p, where the feasibility preview's
+   horizon grows with D too). The loop time of a 20-s run is T(20) - F. The parts of F
+   (scenario, plant, a run of one law period) are timed directly as well.
+2. Worker scaling: the same runs of scenarios/sweeps/hexagon_envelope.toml (8 s each)
+   flown by one worker (in this process, as ``--workers 1`` does) and by a pool of N
+   spawned workers. Both end to end (including the workers' start: imports, model,
+   inner-loop design, the compiled kernel's cache) and in steady state (from the
+   N-th finished run to the last, so each worker's first run, which pays its start, is left out).
+3. Aggregate real-time factor: simulated seconds flown per wall-clock second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from ptf_mujoco import sweep as sw  # noqa: E402
+
+
+def per_run_times(plan, group, duration: float, repeats: int) -> dict:
+    """Median times [s] of the parts of one worker run of ``duration`` simulated seconds."""
+    from dataclasses import replace
+
+    from ptf_mujoco.runner import make_plant, run_controller
+
+    plan = replace(plan, duration=duration)
+    parts = {"scenario": [], "plant": [], "run": [], "row": [], "total": []}
+    k = 0  # one start throughout: a run that fails early would be shorter
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sc = plan.scenario(k, group)
+        spec = next(x for x in sc.controllers if x.label == group.controller)
+        t1 = time.perf_counter()
+        plant = make_plant(sc)
+        t2 = time.perf_counter()
+        s = run_controller(sc, spec, plant).summary()
+        t3 = time.perf_counter()
+        sw.row_from_summary(plan, k, group, s, 0.0)
+        t4 = time.perf_counter()
+        if s.get("status", "ok") != "ok":
+            print(f"   note: the {duration:g}-s run from start {k} failed: {s.get('reason')}")
+        for key, val in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0)):
+            parts[key].append(val)
+    return {k: statistics.median(v) for k, v in parts.items()}
+
+
+def sweep_wall(plan, tasks, workers: int) -> dict:
+    """Wall time of flying ``tasks``: end to end and in steady state."""
+    stamps = []
+    t0 = time.perf_counter()
+    sw._run_local(plan, tasks, workers, lambda k, gi, row: stamps.append(time.perf_counter()))
+    end = time.perf_counter()
+    steady_runs = len(stamps) - workers
+    steady = (stamps[-1] - stamps[workers - 1]) / steady_runs if steady_runs > 0 else float("nan")
+    return {"wall": end - t0, "per_run_end_to_end": (end - t0) / len(tasks), "per_run_steady": steady}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=6, help="starts per graph for the scaling test (4 graphs)")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of each per-run timing")
+    ap.add_argument("--workers", type=int, default=2, help="pool size to compare with one worker")
+    args = ap.parse_args()
+
+    sweep = sw.load_sweep(ROOT / "scenarios" / "sweeps" / "hexagon_envelope.toml", samples=max(args.samples, 3))
+    plan = sweep.plan
+    group = plan.groups[0]
+    tp = group.tp or 0.0
+    import os
+
+    jit = "numpy (PTF_MUJOCO_NO_JIT=1)" if os.environ.get("PTF_MUJOCO_NO_JIT") == "1" else "compiled if numba loads"
+    print(f"hexagon_case1 runs from hexagon_envelope starts; T_p = {tp:g} s; inner loop: {jit}")
+
+    per_run_times(plan, group, 0.01, 1)  # this process's start: imports, design, kernel
+    d1, d2 = max(tp + 1.0, 5.0), 20.0
+    tiny = per_run_times(plan, group, 0.01, args.repeats)
+    t1 = per_run_times(plan, group, d1, args.repeats)
+    t2 = per_run_times(plan, group, d2, args.repeats)
+    slope = (t2["total"] - t1["total"]) / (d2 - d1)
+    fixed = t1["total"] - slope * d1
+    loop20 = t2["total"] - fixed
+    print("\n1. per run (median of %d)" % args.repeats)
+    print(f"   scenario build + parse      {1e3 * tiny['scenario']:8.2f} ms")
+    print(f"   plant construction          {1e3 * tiny['plant']:8.2f} ms")
+    print(f"   run of one law period       {1e3 * tiny['run']:8.2f} ms (law, feasibility preview over T_p, metrics)")
+    print(f"   row                         {1e3 * tiny['row']:8.2f} ms")
+    print(f"   T({d1:g} s) = {t1['total']:.3f} s, T({d2:g} s) = {t2['total']:.3f} s, slope {1e3 * slope:.1f} ms per simulated s")
+    print(f"   fixed cost F                {1e3 * fixed:8.2f} ms")
+    print(f"   loop time of a 20-s run     {loop20:8.3f} s ({d2 / loop20:.1f}x real time in one process)")
+    print(f"   F / loop time               {100 * fixed / loop20:8.2f} %   (target <= 5 %)")
+
+    tasks = plan.tasks()[: 4 * args.samples]
+    dur = plan.duration
+    one = sweep_wall(plan, tasks, 1)
+    many = sweep_wall(plan, tasks, args.workers)
+    print(f"\n2. {len(tasks)} runs of {dur:g} s")
+    for name, r in (("1 worker", one), (f"{args.workers} workers", many)):
+        print(f"   {name:<10} wall {r['wall']:7.2f} s, {1e3 * r['per_run_end_to_end']:7.1f} ms/run end to end, "
+              f"{1e3 * r['per_run_steady']:7.1f} ms/run steady")
+    print(f"   speed-up end to end         {one['wall'] / many['wall']:8.2f}x")
+    print(f"   speed-up steady state       {one['per_run_steady'] / many['per_run_steady']:8.2f}x   (target >= 1.7x)")
+    print("\n3. aggregate")
+    print(f"   {args.workers} workers end to end       {dur / many['per_run_end_to_end']:8.1f}x real time")
+    print(f"   {args.workers} workers steady state     {dur / many['per_run_steady']:8.1f}x real time   (target >= 50x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""ptf-mujoco sweep: reproducible runs, resumption, validation, statistics, backends.
+
+The sweeps here fly the quick kinematic base (scenarios/sweeps/kinematic_base.toml,
+about 0.25 s a run) and, once, two 1-s MuJoCo runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ptf_mujoco import sweep as sw
+from ptf_mujoco.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+SWEEPS = ROOT / "scenarios" / "sweeps"
+TINY = SWEEPS / "tiny_kinematic.toml"
+SAMPLES = 2  # 2 samples x 4 groups = 8 runs
+
+
+def _without_wall(path: Path) -> list[list[str]]:
+    rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
+    col = rows[0].index("wall_s")
+    return [r[:col] + r[col + 1:] for r in rows]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """The tiny sweep flown once in this process (one worker)."""
+    out = tmp_path_factory.mktemp("sweep") / "ref"
+    assert sw.run_sweep(TINY, out=out, workers=1, samples=SAMPLES, stream=io.StringIO()) == 0
+    return out
+
+
+def test_outputs(reference):
+    header = (reference / "runs.csv").read_text().splitlines()[0].split(",")
+    for col in ("sample", "graph", "tp", "controller", "seed", "faults", "status", "reason", "settling_time",
+                "settled_by_tp", "max_error_after_tp", "min_separation", "min_hull_separation", "feasible",
+                "predicted_settling", "min_feasible_tp", "energy", "saturation_fraction", "wall_s",
+                "p1_x", "p6_y"):
+        assert col in header
+    rows = _without_wall(reference / "runs.csv")
+    assert len(rows) == 1 + 4 * SAMPLES
+    summary = json.loads((reference / "sweep.json").read_text())
+    assert len(summary["groups"]) == 4 and summary["samples"] == SAMPLES
+    assert summary["sweep_sha256"] and summary["versions"]["numpy"]
+    for g in summary["groups"]:
+        assert g["runs"] == SAMPLES and g["ok"] + g["failed"] == SAMPLES
+        f = g["settled_by_tp_fraction"]
+        assert f["low"] <= f["value"] <= f["high"]
+        assert set(g["settling_time"]) == {"p50", "p90", "p99", "max"}
+        assert (reference / "worst" / Path(g["worst"]["folder"]).name / "summary.json").is_file()
+    for name in ("settling.png", "start_vs_settling.png"):
+        assert (reference / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_file_same_runs_any_worker_count(reference, tmp_path):
+    out = tmp_path / "two"
+    assert sw.run_sweep(TINY, out=out, workers=2, samples=SAMPLES, stream=io.StringIO()) == 0
+    assert _without_wall(out / "runs.csv") == _without_wall(reference / "runs.csv")
+    a = json.loads((out / "sweep.json").read_text())
+    b = json.loads((reference / "sweep.json").read_text())
+    for g in (*a["groups"], *b["groups"]):
+        g["worst"].pop("folder")
+    assert a["groups"] == b["groups"]
+
+
+def test_common_random_numbers(reference):
+    rows = list(csv.DictReader(io.StringIO((reference / "runs.csv").read_text())))
+    starts = {}
+    for r in rows:
+        p = tuple(r[k] for k in r if k.startswith("p") and k[1:2].isdigit())
+        assert starts.setdefault(r["sample"], p) == p  # the same start in every group
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "ptf_mujoco.cli", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _wait_for_rows(path: Path, proc: subprocess.Popen, n: int, timeout: float = 300.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.poll() is None:
+        if path.is_file() and path.read_text().count("\n") >= 1 + n:
+            return
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("how", ["kill", "interrupt"])
+def test_resume_after_stop(reference, tmp_path, how):
+    out = tmp_path / how
+    proc = _cli("sweep", str(TINY), "--out", str(out), "--workers", "1", "--samples", str(SAMPLES),
+                start_new_session=True)
+    _wait_for_rows(out / "runs.csv", proc, 2)
+    stopped = proc.poll() is None
+    if stopped:
+        os.kill(proc.pid, signal.SIGKILL if how == "kill" else signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    if stopped and how == "interrupt":
+        assert proc.returncode == 130
+        assert len(err.strip().splitlines()) == 1 and "--resume" in err
+    if stopped:
+        assert len(_without_wall(out / "runs.csv")) < 1 + 4 * SAMPLES  # some runs are missing
+    assert main(["sweep", str(TINY), "--out", str(out), "--workers", "1", "--samples", str(SAMPLES),
+                 "--resume"]) == 0
+    assert _without_wall(out / "runs.csv") == _without_wall(reference / "runs.csv")
+
+
+def test_refuses_results_without_force_or_resume(reference, capsys):
+    assert main(["sweep", str(TINY), "--out", str(reference), "--samples", str(SAMPLES)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and "--resume" in err
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text(f'base = "{SWEEPS / "kinematic_base.toml"}"\n' + text)
+    return p
+
+
+GOOD_STARTS = "[starts]\nhorizontal_radius = 2.0\nmin_spacing = 0.1\n"
+BAD = {
+    "unknown key": ("sampels = 3\n" + GOOD_STARTS, "sampels", "did you mean 'samples'"),
+    "negative radius": ("samples = 2\n[starts]\nhorizontal_radius = -1.0\n", "starts.horizontal_radius", "range"),
+    "radius not a number": ("samples = 2\n[starts]\nhorizontal_radius = \"6\"\n", "starts.horizontal_radius", "number"),
+    "unknown graph": ("samples = 2\n" + GOOD_STARTS + "[vary]\ngraph = [\"ring\"]\n", "vary.graph", "ring"),
+    "unknown controller": ("samples = 2\n" + GOOD_STARTS + "[vary]\ncontrollers = [\"pft\"]\n", "vary.controllers",
+                           "did you mean 'ptf'"),
+    "spacing beyond the packing bound": ("samples = 2\n[starts]\nhorizontal_radius = 1.0\nmin_spacing = 3.0\n",
+                                         "starts.min_spacing", "packing bound"),
+    "spacing that random draws cannot reach": (
+        "samples = 2\n[starts]\nhorizontal_radius = 1.0\nmin_spacing = 1.3\n", "starts.min_spacing", "draws"),
+    "altitude on a 2-D base": ("samples = 2\n[starts]\nhorizontal_radius = 1.0\naltitude = [1, 2]\n",
+                               "starts.altitude", "2-D"),
+    "graph without a spanning tree": (
+        "samples = 2\n" + GOOD_STARTS + "[vary]\ngraph = [\"cut\"]\n[graphs.cut]\n"
+        "laplacian = [[0,0,0,0,0,0],[0,0,0,0,0,0],[0,-1,1,0,0,0],[0,0,-1,1,0,0],[0,0,0,-1,1,0],[0,0,0,0,-1,1]]\n"
+        "leader_links = [1,0,0,0,0,0]\n", "graphs.cut", "follower"),
+    "duration off the sample grid": ("samples = 2\nduration = 1.00005\n" + GOOD_STARTS, "duration", "multiple"),
+    "tp out of range": ("samples = 2\n" + GOOD_STARTS + "[vary]\ntp = [0.0]\n", "vary.tp", "range"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_sweep_file(tmp_path, capsys, case):
+    text, field, words = BAD[case]
+    path = _write(tmp_path, text)
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    assert main(["sweep", str(path), "--out", str(out)]) == 2
+    assert time.monotonic() - t0 < 60  # an impossible spacing is reported, not searched for ever
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"ptf-mujoco: error: {path}: {field}:"), err
+    assert words in err, err
+    assert not out.exists()
+
+
+def test_starts_spaced_inside_the_region():
+    s = sw.load_sweep(SWEEPS / "hexagon_envelope.toml", samples=30)
+    starts, leader = s.plan.starts, s.leader_position
+    assert starts.shape == (30, 6, 3)
+    pts = np.concatenate([np.broadcast_to(leader, (30, 1, 3)), starts], axis=1)
+    d = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
+    d[:, np.arange(7), np.arange(7)] = np.inf
+    assert d.min() >= 1.0
+    assert np.linalg.norm(starts[..., :2] - leader[:2], axis=-1).max() <= 6.0
+    assert starts[..., 2].min() >= 1.5 and starts[..., 2].max() <= 5.0
+    assert [g.graph for g in s.plan.groups] == ["base", "chain", "ring", "path"]
+    # start k depends on (seed, k) only: a longer sweep begins with the same starts
+    assert np.array_equal(sw.load_sweep(SWEEPS / "hexagon_envelope.toml", samples=5).plan.starts, starts[:5])
+
+
+def test_wilson_interval():
+    # 8 of 10 at 95 %: p = 0.8, z = 1.96: centre (0.8 + z^2/20) / (1 + z^2/10) = 0.71674,
+    # half-width z / (1 + z^2/10) * sqrt(0.016 + z^2/400) = 0.22658
+    low, high = sw.wilson(8, 10)
+    assert low == pytest.approx(0.49016, abs=2e-5) and high == pytest.approx(0.94332, abs=2e-5)
+    assert sw.wilson(0, 5)[0] == 0.0 and sw.wilson(5, 5)[1] == 1.0
+    assert sw.wilson(0, 0) is None
+
+
+def test_quantiles_keep_never():
+    q = sw.quantiles([1.0, 2.0, math.inf, 3.0])
+    assert q == {"p50": 2.0, "p90": math.inf, "p99": math.inf, "max": math.inf}
+
+
+def test_mujoco_sweep(tmp_path):
+    out = tmp_path / "hex"
+    assert sw.run_sweep(SWEEPS / "tiny_hexagon.toml", out=out, workers=1, stream=io.StringIO()) == 0
+    rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))
+    assert len(rows) == 2
+    assert all(r["status"] == "ok" and float(r["min_separation"]) > 0 and r["feasible"] in ("true", "false")
+               for r in rows), rows
+    worst = json.loads((out / "sweep.json").read_text())["groups"][0]["worst"]
+    assert Path(worst["recording"]).is_file()
+
+
+def test_ray_backend_equals_local(reference, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    assert sw.run_sweep(TINY, out=out, workers=2, samples=SAMPLES, backend="ray", stream=io.StringIO()) == 0
+    assert _without_wall(out / "runs.csv") == _without_wall(reference / "runs.csv")
