@@ -1,0 +1,191 @@
+"""Cost of the CBF safety filter (controllers/safety.py) per call, for 6 followers.
+
+Run by hand (not a test)::
+
+    python benchmarks/bench_safety.py [--number 20000] [--repeats 7] [--solvers]
+
+Times, each the best of ``--repeats`` loops of ``--number`` calls, run interleaved so
+that a noisy machine's drifts hit all alike:
+
+* **copy**: ``v_nom.copy()``, the least any filter returns;
+* **matmul**: one ``np.matmul`` of the filter's own size, (6, 7, 3) @ (6, 3, 1);
+* **no active**: the hexagon flying with its leader, nothing near: no QP;
+* **k active**: the same, with k = 1..6 followers heading for the leader at 3 m/s
+  relative to it, which their leader row forbids: k QPs.
+
+It prints microseconds per call and the ratios to copy and to matmul, and the cost
+per QP, (k active - no active) / k. ``--solvers`` also times the QP of one follower
+(3 variables, 6 barrier rows, 4 two-sided polygon rows, a z bound) on each installed
+solver among daqp, quadprog, osqp, clarabel, proxsuite, against daqp's answer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from controllers.safety import SafetyFilter  # noqa: E402
+
+
+def cpu_model() -> str:
+    """CPU model name from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def formation(k_active: int):
+    """Positions, nominal commands and leader velocity with k_active followers binding."""
+    ang = np.arange(6) * np.pi / 3
+    slots = np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0.25 * (-1.0) ** np.arange(6)], axis=1)
+    p0 = np.array([2.0, -1.0, 3.0])
+    p = np.vstack((p0, p0 + slots))
+    v0 = np.array([1.2, 0.8, 0.0])
+    v_nom = np.tile(v0, (6, 1))
+    inward = -slots / np.linalg.norm(slots, axis=1, keepdims=True)
+    v_nom[:k_active] += 3.0 * inward[:k_active]
+    return p, v_nom, v0
+
+
+def best_time(fn, number: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(number):
+        fn()
+    return (time.perf_counter() - t0) / number
+
+
+def one_qp():
+    """Follower 0's QP of the 6-active case, in the form the filter passes to DAQP."""
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(6, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = rng.uniform(0.1, 1.0, 6)
+    ang = np.pi / 8 + np.arange(4) * np.pi / 4
+    poly = np.stack([np.cos(ang), np.sin(ang), np.zeros(4)], axis=1)
+    rho = 6.0 * np.cos(np.pi / 8)
+    v_nom = np.array([5.0, 1.0, 0.5])
+    return a, b, poly, rho, v_nom
+
+
+def solver_table(number: int) -> None:
+    import daqp
+
+    a, b, poly, rho, v_nom = one_qp()
+    A = np.vstack((a, poly))
+    inf = np.inf
+    bu = np.concatenate(([inf, inf, 3.0], b, np.full(4, rho)))
+    bl = np.concatenate(([-inf, -inf, -3.0], np.full(6, -inf), np.full(4, -rho)))
+    H = np.eye(3)
+    ref = daqp.solve(H, -v_nom, A, bu, bl, primal_tol=1e-9)[0]
+    # the same QP as G x <= h, for the solvers that take one-sided rows
+    G = np.vstack((a, poly, -poly, [[0, 0, 1.0], [0, 0, -1.0]]))
+    hh = np.concatenate((b, np.full(8, rho), [3.0, 3.0]))
+    solvers = {"daqp": lambda: daqp.solve(H, -v_nom, A, bu, bl, primal_tol=1e-9)[0]}
+    try:
+        import quadprog
+
+        solvers["quadprog"] = lambda: quadprog.solve_qp(H, v_nom, -G.T, -hh, 0)[0]
+    except ImportError:
+        pass
+    try:
+        import osqp
+        from scipy import sparse
+
+        Gs, Hs = sparse.csc_matrix(G), sparse.csc_matrix(H)
+
+        def run_osqp():
+            s = osqp.OSQP()
+            s.setup(Hs, -v_nom, Gs, np.full(len(hh), -inf), hh, verbose=False, eps_abs=1e-9, eps_rel=1e-9)
+            return s.solve().x
+
+        solvers["osqp"] = run_osqp
+    except ImportError:
+        pass
+    try:
+        import clarabel
+        from scipy import sparse
+
+        Gs, Hs = sparse.csc_matrix(G), sparse.csc_matrix(H)
+
+        def run_clarabel():
+            st = clarabel.DefaultSettings()
+            st.verbose = False
+            cones = [clarabel.NonnegativeConeT(len(hh))]
+            return np.array(clarabel.DefaultSolver(Hs, -v_nom, Gs, hh, cones, st).solve().x)
+
+        solvers["clarabel"] = run_clarabel
+    except ImportError:
+        pass
+    try:
+        import proxsuite
+
+        def run_prox():
+            qp = proxsuite.proxqp.dense.QP(3, 0, len(hh))
+            qp.settings.eps_abs = 1e-9
+            qp.init(H, -v_nom, None, None, G, np.full(len(hh), -1e20), hh)
+            qp.solve()
+            return qp.results.x.copy()
+
+        solvers["proxsuite"] = run_prox
+    except ImportError:
+        pass
+    print(f"\none follower's QP (3 variables, {len(hh)} one-sided rows), best of 3 x {number // 10} solves")
+    print(f"{'solver':<10} {'us/solve':>9} {'max |x - daqp|':>15}")
+    for name, fn in solvers.items():
+        err = float(np.max(np.abs(fn() - ref)))
+        t = min(best_time(fn, max(number // 10, 1)) for _ in range(3))
+        print(f"{name:<10} {t * 1e6:9.2f} {err:15.1e}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--number", type=int, default=20000, help="calls per timing loop")
+    ap.add_argument("--repeats", type=int, default=7, help="timing loops; the best is kept")
+    ap.add_argument("--solvers", action="store_true", help="also compare QP solvers on one follower's QP")
+    args = ap.parse_args(argv)
+
+    filt = SafetyFilter()
+    cases = {}
+    p, v_nom, v0 = formation(0)
+    r = p[1:, None, :] - p[None, :, :]
+    u = (v_nom - v0)[:, :, None]
+    cases["copy"] = lambda: v_nom.copy()
+    cases["matmul"] = lambda: np.matmul(r, u)
+    for k in range(7):
+        pk, vk, v0k = formation(k)
+        filt(pk, vk, v0k)
+        assert int(filt.report.modified.sum()) == k, (k, filt.report)
+        cases[f"{k} active" if k else "no active"] = (lambda pk=pk, vk=vk, v0k=v0k: filt(pk, vk, v0k))
+    best = {name: np.inf for name in cases}
+    for _ in range(args.repeats):  # interleaved
+        for name, fn in cases.items():
+            number = args.number // 10 if name[0].isdigit() else args.number  # QP cases are slower
+            best[name] = min(best[name], best_time(fn, number))
+
+    print(f"numpy {np.__version__}, {cpu_model()}, best of {args.repeats} loops")
+    print(f"{'case':<10} {'us/call':>9} {'/ copy':>8} {'/ matmul':>9} {'us per QP':>10}")
+    for name, t in best.items():
+        per_qp = ""
+        if name[0].isdigit():
+            k = int(name[0])
+            per_qp = f"{(t - best['no active']) / k * 1e6:10.2f}"
+        print(f"{name:<10} {t * 1e6:9.2f} {t / best['copy']:8.1f} {t / best['matmul']:9.2f} {per_qp}")
+    if args.solvers:
+        solver_table(args.number)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,426 @@
+"""Collision-avoidance safety filter on the followers' velocity commands, with control
+barrier functions (CBF), decentralised in the manner of L. Wang, A. D. Ames and
+M. Egerstedt, "Safety Barrier Certificates for Collisions-Free Multirobot Systems",
+IEEE Trans. Robotics 33(3), 2017, 661-674.
+
+Each vehicle is a single integrator at the command level, p_i' = v_i. For a pair (i, j)
+the barrier is
+
+    h_ij = (p_i - p_j)^T W (p_i - p_j) - D^2,      W = S^2 = diag(1, 1, s^2),
+
+and the safe set h_ij >= 0 is forward invariant under dh_ij/dt >= -kappa h_ij
+(Wang et al., eq. 7 with the extended class-K function kappa h). With
+r_ij = p_i - p_j this is, per pair,
+
+    2 r_ij^T W (v_i - v_j) >= -kappa h_ij.
+
+Follower i enforces, on its own command v_i only (Wang et al., Sec. IV-B),
+
+    2 r_ij^T W (v_i - v_0) >= -(kappa / 2) h_ij      (follower j: each takes half)
+    2 r_i0^T W (v_i - v_0) >= -kappa h_i0            (leader: it does not cooperate)
+
+with v_0 the leader's measured velocity, and solves min ||v_i - v_nom_i||^2 over those
+rows and its speed set. Follower j's half has r_ji = -r_ij, so the v_0 terms cancel
+and the two halves add up to the pair's full condition: the pair is safe when both
+filter. Taking the halves relative to v_0 rather than to the ground makes a formation
+that translates with the leader an equilibrium of the filter (docs/safety.md).
+
+All filters share one call signature::
+
+    v_safe = filt(p, v_nom, v0)    # p (N+1, 3) [m], v_nom (N, 3) [m/s], v0 (3,) [m/s]
+
+and leave their diagnostics in ``filt.report``. See docs/safety.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import daqp
+import numpy as np
+
+#: Radius of the sphere around the centre of mass that holds the whole vehicle: rotor
+#: discs of radius 0.13 m centred at (+-0.14, +-0.18) m (models/README.md) [m].
+HULL_RADIUS = math.hypot(0.14, 0.18) + 0.13
+#: Centre distance above which two hulls cannot touch, whatever their attitude [m].
+HULL_DIAMETER = 2.0 * HULL_RADIUS
+
+#: Solver status codes of DAQP (exitflag): 1 optimal, 2 optimal with soft constraints.
+_DAQP_OK = (1, 2)
+_INF = math.inf
+
+
+def recommended_kappa(bandwidth: float) -> float:
+    """kappa = 0.4 omega_v, the largest barrier rate that the velocity lag tolerates.
+
+    At the boundary the filtered closing speed is about kappa (d - D). Flown through a
+    first-order lag of time constant tau = 1 / omega_v this gives
+    tau e'' + e' + kappa e = 0 for e = d - D, with damping 1 / (2 sqrt(kappa tau)):
+    kappa tau = 1/4 is critically damped, and kappa tau = 0.4 (damping 0.79) still
+    stops a 12 m/s head-on closing within 2 cm of D (docs/safety.md), while it starts
+    braking 40 % later than the critically damped choice.
+
+    Parameters
+    ----------
+    bandwidth : float
+        Bandwidth omega_v of the velocity loop [rad/s].
+    """
+    if not bandwidth > 0:
+        raise ValueError(f"bandwidth = {bandwidth:g} must be > 0 rad/s")
+    return 0.4 * bandwidth
+
+
+def recommended_distance(
+    bandwidth: float,
+    *,
+    leader_speed: float,
+    hull_diameter: float = HULL_DIAMETER,
+    penetration: float = 0.03,
+) -> float:
+    """D = hull diameter + leader_speed / omega_v + penetration, rounded up to 0.1 m.
+
+    * hull_diameter: the centre distance below which hulls can touch;
+    * leader_speed / omega_v: the leader does not cooperate, and a follower's velocity
+      reaches a new command only after about 1 / omega_v, during which the leader can
+      close in by its speed times that lag;
+    * penetration: how far the lagged closed loop dips below D at kappa tau = 0.4
+      (0.018 m in a 12 m/s head-on closing at kappa = 3 1/s, rounded up).
+
+    Parameters
+    ----------
+    bandwidth : float
+        Bandwidth omega_v of the velocity loop [rad/s].
+    leader_speed : float
+        The leader's largest speed [m/s].
+    hull_diameter : float
+        Centre distance at which hulls may touch [m].
+    penetration : float
+        Allowance for the lag's dip below D [m].
+    """
+    if not bandwidth > 0:
+        raise ValueError(f"bandwidth = {bandwidth:g} must be > 0 rad/s")
+    d = hull_diameter + leader_speed / bandwidth + penetration
+    return math.ceil(d * 10.0 - 1e-9) / 10.0
+
+
+@dataclass
+class SafetyReport:
+    """Diagnostics of one filter call.
+
+    Attributes
+    ----------
+    n_active : int
+        Barrier rows active at the solutions, summed over the followers that needed a QP.
+    modified : (N,) bool ndarray
+        Followers whose command went through a QP (the others got v_nom unchanged).
+    n_qp : int
+        QPs solved (one per modified follower, two for a fallback).
+    n_infeasible : int
+        Followers whose QP was infeasible and got the fallback command.
+    deadlock : (N,) bool ndarray
+        Followers that got the right-hand lateral bias this call.
+    h : (N, N+1) ndarray
+        h_ij of follower i (row) and vehicle j (column 0 the leader) [m^2]; +inf on
+        i's own column and beyond the sensing range.
+    """
+
+    n_active: int
+    modified: np.ndarray
+    n_qp: int
+    n_infeasible: int
+    deadlock: np.ndarray
+    h: np.ndarray
+
+    @property
+    def h_min(self) -> float:
+        """Smallest barrier value over the sensed pairs, leader pairs included [m^2];
+        +inf when no pair is within the sensing range."""
+        return float(self.h.min()) if self.h.size else _INF
+
+
+class SafetyFilter:
+    """Decentralised CBF-QP safety filter on velocity commands (Wang, Ames & Egerstedt 2017).
+
+    Parameters
+    ----------
+    distance : float
+        Safety distance D between vehicle centres, in the scaled metric ||S r|| [m].
+        The default 1.0 m follows :func:`recommended_distance` for omega_v = 7.4 rad/s
+        and a 1.8 m/s leader: 0.716 m hull + 0.243 m leader lag + 0.03 m, rounded up.
+    kappa : float
+        Barrier rate [1/s] in dh/dt >= -kappa h. The default 3.0 is
+        :func:`recommended_kappa` (0.4 omega_v = 2.96) for omega_v = 7.4 rad/s, rounded.
+    vertical_scale : float
+        s in S = diag(1, 1, s). The default 1 keeps a sphere; see docs/safety.md for why
+        the flat hull is not a reason to flatten it. s > 1 lets vehicles pass at a vertical
+        distance D / s; s < 1 keeps them further apart vertically (downwash).
+    sensing_range : float or None
+        Euclidean centre distance beyond which a vehicle is ignored [m]. None takes the
+        distance beyond which no row can bind for any command in the speed set (and a
+        leader no faster than that): kappa (d^2 - D^2) / (4 d) = ||S v||_max.
+    speed_max : float
+        Largest horizontal speed command [m/s]. Every output has |v_xy| <= speed_max.
+    vspeed_max : float
+        Largest vertical speed command [m/s]; |v_z| <= vspeed_max.
+    sides : int
+        The horizontal speed disc is replaced in the QP by the regular polygon with this
+        many sides inscribed in it, turned so that a vertex points along the (biased)
+        nominal command: outputs stay inside the disc, and a nominal command inside the
+        disc is always inside the polygon, so the skip test below is exact.
+    deadlock_angle_deg : float
+        A binding pair is head-on when the follower's nominal velocity relative to the
+        leader's, v_nom - v0, points within this angle of the other vehicle [deg].
+    deadlock_stall : float
+        ... and nearly stalled when the barrier allows at most this fraction of the
+        nominal approach speed.
+    deadlock_bias : float
+        Lateral speed added to the nominal command of a head-on, stalled follower,
+        to its right (the right-hand rule) [m/s].
+    fallback_weight : float
+        Weight rho of the squared worst barrier violation in the fallback QP, used when
+        a follower's QP is infeasible (e.g. squeezed between two vehicles closer than D,
+        or a leader closing faster than the speed set can flee): the speed set is kept
+        and all barrier rows are softened by one common slack t >= 0.
+    tol : float
+        Primal feasibility tolerance of the QP solver on rows normalised to unit
+        normal, i.e. in m/s.
+
+    Notes
+    -----
+    A follower whose nominal command satisfies all its rows and the speed set is passed
+    through unchanged, without a QP: the QP's minimiser is then v_nom itself. That check
+    is vectorised over all followers and vehicles at once.
+    """
+
+    def __init__(
+        self,
+        distance: float = 1.0,
+        *,
+        kappa: float = 3.0,
+        vertical_scale: float = 1.0,
+        sensing_range: float | None = None,
+        speed_max: float = 6.0,
+        vspeed_max: float = 3.0,
+        sides: int = 8,
+        deadlock_angle_deg: float = 10.0,
+        deadlock_stall: float = 0.5,
+        deadlock_bias: float = 0.5,
+        fallback_weight: float = 1e4,
+        tol: float = 1e-9,
+    ):
+        if not distance > 0:
+            raise ValueError(f"distance = {distance:g} must be > 0 m")
+        if not kappa > 0:
+            raise ValueError(f"kappa = {kappa:g} must be > 0 1/s")
+        if not vertical_scale > 0:
+            raise ValueError(f"vertical_scale = {vertical_scale:g} must be > 0")
+        if not (speed_max > 0 and vspeed_max > 0):
+            raise ValueError(f"speed_max = {speed_max:g}, vspeed_max = {vspeed_max:g} must be > 0 m/s")
+        if not (isinstance(sides, int) and sides >= 4 and sides % 2 == 0):
+            raise ValueError(f"sides = {sides!r} must be an even int >= 4")
+        if not 0 < deadlock_angle_deg < 90:
+            raise ValueError(f"deadlock_angle_deg = {deadlock_angle_deg:g} must be in (0, 90)")
+        if not 0 <= deadlock_stall <= 1:
+            raise ValueError(f"deadlock_stall = {deadlock_stall:g} must be in [0, 1]")
+        if not deadlock_bias >= 0:
+            raise ValueError(f"deadlock_bias = {deadlock_bias:g} must be >= 0 m/s")
+        self.distance = float(distance)
+        self.kappa = float(kappa)
+        self.vertical_scale = float(vertical_scale)
+        self.speed_max = float(speed_max)
+        self.vspeed_max = float(vspeed_max)
+        self.sides = sides
+        self.deadlock_cos = math.cos(math.radians(deadlock_angle_deg))
+        self.deadlock_stall = float(deadlock_stall)
+        self.deadlock_bias = float(deadlock_bias)
+        self.fallback_weight = float(fallback_weight)
+        self.tol = float(tol)
+        self._w = np.array([1.0, 1.0, self.vertical_scale**2])
+        self._scaled = self.vertical_scale != 1.0
+        if sensing_range is None:
+            vmax = math.hypot(self.speed_max, self.vertical_scale * self.vspeed_max)
+            # root of kappa d^2 - 4 vmax d - kappa D^2 = 0, then back from ||S r|| to ||r||
+            kd = self.kappa * self.distance
+            d_scaled = (2 * vmax + math.sqrt(4 * vmax**2 + kd**2)) / self.kappa
+            sensing_range = d_scaled / min(1.0, self.vertical_scale)
+        if not sensing_range > self.distance:
+            raise ValueError(f"sensing_range = {sensing_range:g} must be > distance = {self.distance:g} m")
+        self.sensing_range = float(sensing_range)
+        self._n = -1
+        self.report: SafetyReport | None = None
+
+    # ------------------------------------------------------------------ set-up per N
+    def _setup(self, n: int) -> None:
+        self._n = n
+        # rate coefficient per column: the leader (column 0) gets kappa, followers kappa / 2
+        self._c = np.full(n + 1, 0.5 * self.kappa)
+        self._c[0] = self.kappa
+        # offset added to h: -D^2, and +inf on follower i's own column i + 1
+        off = np.full((n, n + 1), -self.distance**2)
+        off[np.arange(n), np.arange(n) + 1] = _INF
+        self._hoff = off
+        self._c_half = 0.5 * self._c
+        self._range2 = self.sensing_range**2
+        # (|v_xy| / speed_max)^2 and (v_z / vspeed_max)^2, with 1e-12 of slack so that a
+        # command saturated by the law itself (rounding up by an ulp) passes unchanged
+        sm = np.array([[self.speed_max**-2, 0.0], [self.speed_max**-2, 0.0], [0.0, self.vspeed_max**-2]])
+        self._speed_m = sm / (1.0 + 1e-12)
+        half = self.sides // 2
+        ang = np.pi / self.sides + 2.0 * np.pi * np.arange(half) / self.sides  # face normals
+        self._face_ang = ang
+        self._face_rho = self.speed_max * math.cos(math.pi / self.sides)
+        self._H3 = np.eye(3)
+        self._none = np.zeros(n, dtype=bool)  # shared by the reports of calls without QPs
+        self._none.flags.writeable = False
+        self._H4 = np.diag([1.0, 1.0, 1.0, self.fallback_weight])
+        # bounds of the QP: [v_x, v_y, v_z] simple bounds, N + 1 barrier rows (one per
+        # column; i's own column has a = 0, b = +inf), polygon rows
+        k = half
+        self._k = k
+        bl = np.empty((n, 3 + n + 1 + k))
+        bl[:, :2] = -_INF
+        bl[:, 2] = -self.vspeed_max
+        bl[:, 3 : 4 + n] = -_INF
+        bl[:, 4 + n :] = -self._face_rho
+        self._bl = bl
+        self._bu3 = np.tile([_INF, _INF, self.vspeed_max], (n, 1))
+        self._bu_poly = np.full((n, k), self._face_rho)
+        self._poly = np.zeros((n, k, 3))
+
+    # ------------------------------------------------------------------ the filter
+    def __call__(self, p: np.ndarray, v_nom: np.ndarray, v0: np.ndarray) -> np.ndarray:
+        """Filtered commands.
+
+        Parameters
+        ----------
+        p : (N+1, 3) ndarray
+            Measured positions [m], row 0 the leader.
+        v_nom : (N, 3) ndarray
+            Followers' nominal velocity commands [m/s].
+        v0 : (3,) ndarray
+            Leader's measured velocity [m/s].
+
+        Returns
+        -------
+        (N, 3) ndarray
+            Filtered commands [m/s]; a new array, equal to v_nom row by row where the
+            nominal command already satisfied every constraint. Diagnostics are in
+            ``self.report`` (:class:`SafetyReport`).
+        """
+        n = v_nom.shape[0]
+        if n != self._n:
+            self._setup(n)
+        if n == 0:
+            self.report = SafetyReport(0, self._none, 0, 0, self._none, np.empty((0, 1)))
+            return v_nom.copy()
+        r = p[1:, None] - p  # r_ij = p_i - p_j, (N, N+1, 3)
+        rw = r * self._w if self._scaled else r  # W r_ij
+        d2 = np.einsum("ijk,ijk->ij", r, rw)  # ||S r_ij||^2
+        h = d2 + self._hoff  # h_ij, +inf on i's own column
+        e2 = np.einsum("ijk,ijk->ij", r, r) if self._scaled else d2  # ||r_ij||^2
+        if e2.max() > self._range2:
+            np.putmask(h, e2 > self._range2, _INF)
+        # half the margin of row (i, j): r_ij^T W (v_i - v0) + (c_j / 2) h_ij >= 0
+        q = np.matmul(rw, (v_nom - v0)[:, :, None])[..., 0]
+        q += self._c_half * h
+        sq = (v_nom * v_nom) @ self._speed_m
+        if q.min() >= 0.0 and sq.max() <= 1.0:
+            self.report = SafetyReport(0, self._none, 0, 0, self._none, h)
+            return v_nom.copy()
+        todo = (q.min(axis=1) < 0.0) | (sq.max(axis=1) > 1.0)
+        return self._solve(r, rw, h, q, v_nom, v0, todo)
+
+    # ------------------------------------------------------------------ the QPs
+    def _solve(self, r, rw, h, q, v_nom, v0, todo):
+        """QP of each follower in todo, rows a^T v <= b with unit normals a = -W r / ||W r||.
+
+        Every follower gets N + 1 barrier rows, one per column of h: its own column, a
+        vehicle beyond the sensing range and a coincident one (no direction to enforce)
+        give b = +inf, which the solver ignores. So all followers' QPs are built at once,
+        in (N, ...) arrays.
+        """
+        n = self._n
+        nrm = np.einsum("ijk,ijk->ij", rw, rw)
+        zero = nrm == 0.0
+        np.putmask(nrm, zero, 0.25)
+        inv = 0.5 / np.sqrt(nrm)  # 1 / ||2 W r||
+        a = rw * (-2.0 * inv)[..., None]
+        allow = self._c * h * inv  # approach speed relative to v0 that the row allows
+        np.putmask(allow, zero, _INF)
+        vn = v_nom.copy()
+        deadlock = self._deadlock_bias(vn, a, allow, q, h, v0, todo)
+        # speed polygon, a vertex along each (biased) nominal's horizontal direction
+        ang = self._face_ang + np.arctan2(vn[:, 1], vn[:, 0])[:, None]
+        poly = self._poly
+        poly[..., 0] = np.cos(ang)
+        poly[..., 1] = np.sin(ang)
+        A = np.concatenate((a, poly), axis=1)
+        bu = np.concatenate((self._bu3, allow + a @ v0, self._bu_poly), axis=1)
+        bl = self._bl
+        out = v_nom.copy()
+        n_active = n_qp = n_inf = 0
+        H3, tol, lo, hi = self._H3, self.tol, 3, 4 + n
+        for i in np.flatnonzero(todo):
+            x, _, flag, info = daqp.solve(H3, -vn[i], A[i], bu[i], bl[i], primal_tol=tol)
+            n_qp += 1
+            if flag not in _DAQP_OK:
+                x, lam = self._fallback(vn[i], A[i], bu[i], bl[i])
+                n_qp += 1
+                n_inf += 1
+            else:
+                lam = info["lam"][lo:hi]
+            out[i] = x
+            n_active += int(np.count_nonzero(lam))
+        self.report = SafetyReport(n_active, todo, n_qp, n_inf, deadlock, h)
+        return out
+
+    def _fallback(self, vn, A, bu, bl):
+        """Infeasible QP: keep the speed set, soften the barrier rows by one common slack
+        t >= 0 weighted by rho: min ||v - v_nom||^2 + rho t^2 s.t. a^T v - t <= b."""
+        n = self._n + 1
+        m = A.shape[0]
+        A4 = np.zeros((m, 4))
+        A4[:, :3] = A
+        A4[:n, 3] = -1.0
+        bu4 = np.concatenate((bu[:3], [_INF], bu[3:]))
+        bl4 = np.concatenate((bl[:3], [0.0], bl[3:]))
+        f4 = np.concatenate((-vn, [0.0]))
+        x4, _, flag, info = daqp.solve(self._H4, f4, A4, bu4, bl4, primal_tol=self.tol)
+        if flag in _DAQP_OK:
+            return x4[:3], info["lam"][4 : 4 + n]
+        return np.zeros(3), np.zeros(0)  # not reached: the softened QP is always feasible
+
+    def _deadlock_bias(self, vn, a, allow, q, h, v0, todo) -> np.ndarray:
+        """Right-hand rule: add deadlock_bias to the right of the nearest head-on, stalled pair.
+
+        Among follower i's rows that v_nom violates (q < 0), take those where the nominal
+        velocity relative to the leader's, w = v_nom - v0, points within deadlock_angle
+        of the row's normal a (the direction to the other vehicle, in the metric of S),
+        and the row allows at most deadlock_stall of w's approach speed a^T w. For the one
+        with the smallest h, the bias is along a x z (to the right of the approach, seen
+        from above), or a x x when a is nearly vertical. The right of a_ij is minus the
+        right of a_ji, so the two followers of a head-on pair turn apart, and pass each
+        other left to left. vn is biased in place.
+        """
+        n = self._n
+        if self.deadlock_bias == 0.0:
+            return np.zeros(n, dtype=bool)
+        w = vn - v0
+        approach = np.einsum("ijk,ik->ij", a, w)
+        speed = np.sqrt(np.einsum("ij,ij->i", w, w))[:, None]
+        head = (q < 0.0) & (approach > 0.0) & (approach >= self.deadlock_cos * speed)
+        head &= allow <= self.deadlock_stall * approach
+        head &= todo[:, None]
+        biased = head.any(axis=1)
+        for i in np.flatnonzero(biased):
+            ex, ey, ez = a[i, np.argmin(np.where(head[i], h[i], _INF))]
+            right = np.array([ey, -ex, 0.0])  # a x z
+            nr = math.hypot(ex, ey)
+            if nr < 0.3:  # nearly vertical: a x x instead
+                right = np.array([0.0, ez, -ey])
+                nr = math.hypot(ez, ey)
+            vn[i] += (self.deadlock_bias / nr) * right
+        return biased
+
+
