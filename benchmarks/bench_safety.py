@@ -16,7 +16,8 @@ that a noisy machine's drifts hit all alike:
 It prints microseconds per call and the ratios to copy and to matmul, and the cost
 per QP, (k active - no active) / k. ``--solvers`` also times the QP of one follower
 (3 variables, 6 barrier rows, 4 two-sided polygon rows, a z bound) on each installed
-solver among daqp, quadprog, osqp, clarabel, proxsuite, against daqp's answer.
+solver among daqp, quadprog, osqp, clarabel, proxsuite, against daqp's answer (only
+daqp is a dependency; ``pip install quadprog osqp clarabel proxsuite`` for the rest).
 """
 
 from __future__ import annotations

@@ -40,9 +40,10 @@ from dataclasses import dataclass
 import daqp
 import numpy as np
 
-#: Radius of the sphere around the centre of mass that holds the whole vehicle: rotor
-#: discs of radius 0.13 m centred at (+-0.14, +-0.18) m (models/README.md) [m].
-HULL_RADIUS = math.hypot(0.14, 0.18) + 0.13
+#: Radius of the sphere about the centre of mass that holds the whole vehicle in any
+#: attitude: the flat cylinder (radius 0.228 + 0.13 m, half-height 0.02 m) around the
+#: rotor discs of radius 0.13 m centred at (+-0.14, +-0.18) m (models/README.md) [m].
+HULL_RADIUS = math.hypot(math.hypot(0.14, 0.18) + 0.13, 0.02)
 #: Centre distance above which two hulls cannot touch, whatever their attitude [m].
 HULL_DIAMETER = 2.0 * HULL_RADIUS
 
@@ -147,7 +148,7 @@ class SafetyFilter:
     distance : float
         Safety distance D between vehicle centres, in the scaled metric ||S r|| [m].
         The default 1.0 m follows :func:`recommended_distance` for omega_v = 7.4 rad/s
-        and a 1.8 m/s leader: 0.716 m hull + 0.243 m leader lag + 0.03 m, rounded up.
+        and a 1.8 m/s leader: 0.717 m hull + 0.243 m leader lag + 0.03 m, rounded up.
     kappa : float
         Barrier rate [1/s] in dh/dt >= -kappa h. The default 3.0 is
         :func:`recommended_kappa` (0.4 omega_v = 2.96) for omega_v = 7.4 rad/s, rounded.

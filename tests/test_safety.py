@@ -32,7 +32,7 @@ FILT = SafetyFilter()
 D = FILT.distance
 # Bounds on the centre distance that docs/safety.md derives for the defaults: follower
 # pairs dip at most the lag's penetration below D, leader pairs also by the leader's
-# speed times the lag 1 / omega_v. Both are above the hull diameter (0.716 m).
+# speed times the lag 1 / omega_v. Both are above the hull diameter (0.717 m).
 PENETRATION = 0.03
 FF_BOUND = D - PENETRATION
 FL_BOUND = D - LEADER_SPEED / BANDWIDTH - PENETRATION
