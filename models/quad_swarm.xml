@@ -9,11 +9,14 @@
   </visual>
   <default>
     <default class="quad">
-      <geom contype="2" conaffinity="1" group="1" material="rotor" />
+      <geom contype="0" conaffinity="0" group="1" material="rotor" />
       <site group="4" size="0.01" />
       <general ctrllimited="true" ctrlrange="0 13" dyntype="filter" dynprm="0.02" gaintype="fixed" gainprm="1" biastype="none" />
       <default class="visual">
         <geom contype="0" conaffinity="0" group="2" mass="0" />
+      </default>
+      <default class="hull">
+        <geom type="cylinder" contype="2" conaffinity="3" group="3" mass="0" material="hull" />
       </default>
     </default>
   </default>
@@ -24,6 +27,7 @@
     <material name="follower" rgba="0.2 0.45 0.85 1" />
     <material name="rotor" rgba="0.15 0.15 0.15 0.6" />
     <material name="arm" rgba="0.3 0.3 0.3 1" />
+    <material name="hull" rgba="0.9 0.6 0.1 0.25" />
   </asset>
   <worldbody>
     <light name="sun" directional="true" pos="0 0 20" dir="0 0 -1" />
@@ -38,6 +42,7 @@
       <geom name="leader_rotor4" type="ellipsoid" size="0.13 0.13 0.01" pos="0.14 -0.18 0" mass="0.25" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 -0.18 0 0.14 0.18 0" material="arm" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 0.18 0 0.14 -0.18 0" material="arm" />
+      <geom name="leader_hull" class="hull" size="0.35803508502 0.02" />
       <site name="leader_imu" />
       <site name="leader_thrust1" pos="-0.14 -0.18 0" />
       <site name="leader_thrust2" pos="-0.14 0.18 0" />
@@ -53,6 +58,7 @@
       <geom name="follower1_rotor4" type="ellipsoid" size="0.13 0.13 0.01" pos="0.14 -0.18 0" mass="0.25" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 -0.18 0 0.14 0.18 0" material="arm" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 0.18 0 0.14 -0.18 0" material="arm" />
+      <geom name="follower1_hull" class="hull" size="0.35803508502 0.02" />
       <site name="follower1_imu" />
       <site name="follower1_thrust1" pos="-0.14 -0.18 0" />
       <site name="follower1_thrust2" pos="-0.14 0.18 0" />
@@ -68,6 +74,7 @@
       <geom name="follower2_rotor4" type="ellipsoid" size="0.13 0.13 0.01" pos="0.14 -0.18 0" mass="0.25" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 -0.18 0 0.14 0.18 0" material="arm" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 0.18 0 0.14 -0.18 0" material="arm" />
+      <geom name="follower2_hull" class="hull" size="0.35803508502 0.02" />
       <site name="follower2_imu" />
       <site name="follower2_thrust1" pos="-0.14 -0.18 0" />
       <site name="follower2_thrust2" pos="-0.14 0.18 0" />
@@ -83,6 +90,7 @@
       <geom name="follower3_rotor4" type="ellipsoid" size="0.13 0.13 0.01" pos="0.14 -0.18 0" mass="0.25" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 -0.18 0 0.14 0.18 0" material="arm" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 0.18 0 0.14 -0.18 0" material="arm" />
+      <geom name="follower3_hull" class="hull" size="0.35803508502 0.02" />
       <site name="follower3_imu" />
       <site name="follower3_thrust1" pos="-0.14 -0.18 0" />
       <site name="follower3_thrust2" pos="-0.14 0.18 0" />
@@ -98,6 +106,7 @@
       <geom name="follower4_rotor4" type="ellipsoid" size="0.13 0.13 0.01" pos="0.14 -0.18 0" mass="0.25" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 -0.18 0 0.14 0.18 0" material="arm" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 0.18 0 0.14 -0.18 0" material="arm" />
+      <geom name="follower4_hull" class="hull" size="0.35803508502 0.02" />
       <site name="follower4_imu" />
       <site name="follower4_thrust1" pos="-0.14 -0.18 0" />
       <site name="follower4_thrust2" pos="-0.14 0.18 0" />
@@ -113,6 +122,7 @@
       <geom name="follower5_rotor4" type="ellipsoid" size="0.13 0.13 0.01" pos="0.14 -0.18 0" mass="0.25" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 -0.18 0 0.14 0.18 0" material="arm" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 0.18 0 0.14 -0.18 0" material="arm" />
+      <geom name="follower5_hull" class="hull" size="0.35803508502 0.02" />
       <site name="follower5_imu" />
       <site name="follower5_thrust1" pos="-0.14 -0.18 0" />
       <site name="follower5_thrust2" pos="-0.14 0.18 0" />
@@ -128,6 +138,7 @@
       <geom name="follower6_rotor4" type="ellipsoid" size="0.13 0.13 0.01" pos="0.14 -0.18 0" mass="0.25" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 -0.18 0 0.14 0.18 0" material="arm" />
       <geom class="visual" type="capsule" size="0.008" fromto="-0.14 0.18 0 0.14 -0.18 0" material="arm" />
+      <geom name="follower6_hull" class="hull" size="0.35803508502 0.02" />
       <site name="follower6_imu" />
       <site name="follower6_thrust1" pos="-0.14 -0.18 0" />
       <site name="follower6_thrust2" pos="-0.14 0.18 0" />

@@ -8,8 +8,9 @@ number of :data:`X2` and where it comes from is listed in ``models/README.md``. 
                                      [--integrator {implicitfast,RK4}] [--out PATH]
 
 Naming, for a body ``B`` in ``leader, follower1, ..., followerN``: free joint ``B_free``;
-geoms ``B_frame``, ``B_rotor1..4``; sites ``B_imu``, ``B_thrust1..4``; actuators
-``B_thrust1..4``; sensors ``B_gyro``, ``B_accel``, ``B_quat``. One keyframe, ``hover``.
+geoms ``B_frame``, ``B_rotor1..4`` (mass, drawn, no contacts) and ``B_hull`` (the one
+collision geom, massless); sites ``B_imu``, ``B_thrust1..4``; actuators ``B_thrust1..4``;
+sensors ``B_gyro``, ``B_accel``, ``B_quat``. One keyframe, ``hover``.
 """
 
 from __future__ import annotations
@@ -33,9 +34,12 @@ DEFAULT_OUT = MODELS_DIR / "quad_swarm.xml"
 #: Integrators the generator offers; the first is the default.
 INTEGRATORS = ("implicitfast", "RK4")
 
-# Collision bits: vehicles collide with the ground, never with each other.
+# Collision bits: bit 1 is the ground, bit 2 the vehicles. A pair of geoms collides when
+# (contype_a & conaffinity_b) | (contype_b & conaffinity_a) != 0, so each vehicle's hull
+# collides with the ground and with every other vehicle's hull. The detailed geoms carry
+# the mass and the looks and have no contacts (contype = conaffinity = 0).
 _GROUND_CONTYPE, _GROUND_CONAFFINITY = 1, 2
-_VEHICLE_CONTYPE, _VEHICLE_CONAFFINITY = 2, 1
+_HULL_CONTYPE, _HULL_CONAFFINITY = 2, 3
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,22 @@ class QuadDesign:
     def mass(self) -> float:
         """Total mass [kg]."""
         return self.frame_mass + 4 * self.rotor_mass
+
+    @property
+    def hull_radius(self) -> float:
+        """Radius of the collision cylinder about body z [m].
+
+        The smallest one centred on the body origin that holds the frame and every rotor
+        disc: the rotor hub distance plus the disc's in-plane semi-axis (the X2's discs
+        touch it at the four diagonals, 0.228 + 0.13 m out).
+        """
+        rotors = max(math.hypot(x, y) for x, y in self.rotor_xy) + max(self.rotor_size[:2])
+        return max(rotors, *self.frame_size[:2])
+
+    @property
+    def hull_half_height(self) -> float:
+        """Half-height of the collision cylinder [m]: the thickest part, frame or rotor."""
+        return max(self.frame_size[2], self.rotor_size[2])
 
     def yaw_gear(self) -> np.ndarray:
         """(4,) signed yaw torque per newton of thrust [N m / N], the actuators' gear[5].
@@ -168,14 +188,8 @@ def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
 def _add_defaults(root: ET.Element, design: QuadDesign) -> None:
     default = _sub(root, "default")
     quad = _sub(default, "default", class_="quad")
-    _sub(
-        quad,
-        "geom",
-        contype=str(_VEHICLE_CONTYPE),
-        conaffinity=str(_VEHICLE_CONAFFINITY),
-        group="1",
-        material="rotor",
-    )
+    # The detailed geoms: mass and looks, no contacts (the hull below has them).
+    _sub(quad, "geom", contype="0", conaffinity="0", group="1", material="rotor")
     _sub(quad, "site", group="4", size="0.01")
     lo, hi = design.thrust_range
     if design.motor_tau > 0:
@@ -196,6 +210,19 @@ def _add_defaults(root: ET.Element, design: QuadDesign) -> None:
         _sub(quad, "motor", ctrllimited="true", ctrlrange=_vec([lo, hi]))
     visual = _sub(quad, "default", class_="visual")
     _sub(visual, "geom", contype="0", conaffinity="0", group="2", mass="0")
+    # The collision hull: massless (the inertia stays that of the detailed geoms), in
+    # group 3, which viewers hide by default.
+    hull = _sub(quad, "default", class_="hull")
+    _sub(
+        hull,
+        "geom",
+        type="cylinder",
+        contype=str(_HULL_CONTYPE),
+        conaffinity=str(_HULL_CONAFFINITY),
+        group="3",
+        mass="0",
+        material="hull",
+    )
 
 
 def _add_assets(root: ET.Element) -> None:
@@ -218,6 +245,7 @@ def _add_assets(root: ET.Element) -> None:
     _sub(asset, "material", name="follower", rgba="0.2 0.45 0.85 1")
     _sub(asset, "material", name="rotor", rgba="0.15 0.15 0.15 0.6")
     _sub(asset, "material", name="arm", rgba="0.3 0.3 0.3 1")
+    _sub(asset, "material", name="hull", rgba="0.9 0.6 0.1 0.25")
 
 
 def _add_vehicle(
@@ -266,6 +294,14 @@ def _add_vehicle(
             fromto=_vec([r[a, 0], r[a, 1], 0.0, r[b, 0], r[b, 1], 0.0]),
             material="arm",
         )
+    # One convex collision geom around frame and rotors (see QuadDesign.hull_radius).
+    _sub(
+        body,
+        "geom",
+        name=f"{name}_hull",
+        class_="hull",
+        size=_vec([design.hull_radius, design.hull_half_height]),
+    )
     _sub(body, "site", name=f"{name}_imu")
     for k, (x, y) in enumerate(design.rotor_xy, start=1):
         _sub(body, "site", name=f"{name}_thrust{k}", pos=_vec([x, y, 0.0]))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import mujoco
@@ -269,23 +271,76 @@ def test_swarm_index_reads_and_writes_equal_mujocos_named_accessors(
         assert model.body(name).id == index.body_id[i]
 
 
-def test_vehicles_collide_with_the_ground_but_not_with_each_other(
+def _contact_pairs(model: mujoco.MjModel, data: mujoco.MjData) -> set[tuple[str, str]]:
+    return {tuple(sorted(model.geom(int(g)).name for g in c.geom)) for c in data.contact[: data.ncon]}
+
+
+def test_vehicles_collide_with_each_other_and_the_ground_through_their_hulls(
     model: mujoco.MjModel, index: SwarmIndex
 ) -> None:
     data = _hover_data(model)
-    pos = index.positions(data)
-    pos[1] = pos[0] + [0.05, 0.0, 0.0]  # follower1 overlapping the leader, in the air
-    index.set_poses(data, pos)
     mujoco.mj_forward(model, data)
-    assert data.ncon == 0
+    assert data.ncon == 0  # the keyframe's vehicles are 2 m apart, 2 m up
+    pos = index.positions(data)
+    pos[1] = pos[0] + [0.6, 0.0, 0.0]  # follower1's hull overlapping the leader's, in the air
     pos[2, 2] = 0.0  # follower2 sunk into the ground
     index.set_poses(data, pos)
     mujoco.mj_forward(model, data)
-    ground = model.geom("ground").id
-    bodies = {int(model.geom_bodyid[g]) for c in data.contact[: data.ncon] for g in c.geom}
-    assert data.ncon > 0
-    assert all(ground in c.geom for c in data.contact[: data.ncon])
-    assert bodies == {0, int(index.body_id[2])}
+    assert _contact_pairs(model, data) == {("follower1_hull", "leader_hull"), ("follower2_hull", "ground")}
+    # only the hulls take part in contacts; the detailed geoms carry the mass
+    collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    assert sorted(model.geom(int(g)).name for g in np.flatnonzero(collides)) == sorted(
+        ["ground"] + [f"{name}_hull" for name in index.names])
+
+
+def test_the_hull_holds_frame_and_rotors_and_changes_no_mass_or_inertia(
+    model: mujoco.MjModel, index: SwarmIndex
+) -> None:
+    design = QuadDesign()
+    # the rotor discs reach 0.228 + 0.13 m out along the diagonals; the frame 0.16 m
+    assert design.hull_radius == pytest.approx(np.hypot(0.14, 0.18) + 0.13, rel=1e-15)
+    assert design.hull_half_height == 0.02
+    for name in index.names:
+        hull = model.geom(f"{name}_hull")
+        assert hull.type[0] == mujoco.mjtGeom.mjGEOM_CYLINDER
+        np.testing.assert_allclose(hull.size[:2], [design.hull_radius, design.hull_half_height], rtol=1e-11)
+        np.testing.assert_array_equal(hull.pos, 0.0)
+        assert hull.bodyid[0] == model.body(name).id
+        # every point of the detailed geoms lies inside the cylinder: each ellipsoid's
+        # farthest reach in the rotor plane and along z
+        for geom in [f"{name}_frame"] + [f"{name}_rotor{k}" for k in range(1, 5)]:
+            g = model.geom(geom)
+            reach_xy = np.hypot(*g.pos[:2]) + g.size[:2].max()
+            assert reach_xy <= hull.size[0] * (1 + 1e-11) and g.size[2] <= hull.size[1]
+    # massless: the model without the hulls has bit for bit the same mass and inertia
+    # (the header comment holds "--", which MuJoCo's parser accepts and ElementTree's not)
+    root = ET.fromstring(re.sub(r"<!--.*?-->", "", build_swarm_xml(), flags=re.S))
+    for body in root.iter("body"):
+        body.remove(body.find(f"geom[@name='{body.get('name')}_hull']"))
+    bare = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    assert bare.ngeom == model.ngeom - index.n_vehicles
+    for attr in ("body_mass", "body_subtreemass", "body_inertia", "body_ipos", "body_iquat"):
+        np.testing.assert_array_equal(getattr(bare, attr), getattr(model, attr), err_msg=attr)
+
+
+def test_no_vehicle_collides_with_itself(model: mujoco.MjModel, index: SwarmIndex) -> None:
+    # One collision geom per vehicle leaves no pair to collide. Even with every geom of
+    # every vehicle made collidable, the frame and rotor ellipsoids that overlap within
+    # one body give no contact: MuJoCo never tests two geoms of the same body.
+    m = load_model()
+    for name in index.names:
+        for g in np.flatnonzero(m.geom_bodyid == m.body(name).id):
+            m.geom_contype[g] = m.geom_conaffinity[g] = 3
+    data = _hover_data(m)
+    mujoco.mj_forward(m, data)
+    assert data.ncon == 0
+    # and the same geoms do collide across bodies
+    pos = index.positions(data)
+    pos[1] = pos[0] + [0.3, 0.0, 0.0]
+    index.set_poses(data, pos)
+    mujoco.mj_forward(m, data)
+    bodies = {tuple(sorted(int(m.geom_bodyid[g]) for g in c.geom)) for c in data.contact[: data.ncon]}
+    assert bodies == {(int(index.body_id[0]), int(index.body_id[1]))}
 
 
 # ---- generator -----------------------------------------------------------------------
