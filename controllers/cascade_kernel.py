@@ -27,6 +27,7 @@ __all__ = [
     "pack_params",
     "cascade_step",
     "plant_inner_step",
+    "drag_forces",
     "F_POSITION",
     "F_VEL_REF",
     "F_ACC_FF",
@@ -174,6 +175,28 @@ def _fmax(a: float, b: float) -> float:
     return b
 
 
+@njit(cache=True, inline="always")
+def _rotation(qpos, i, qq, r):  # pragma: no cover - compiled
+    """R(q) of row ``i`` of ``qpos`` into ``r`` (3, 3), using the scratch ``qq`` (4, 4).
+
+    The quadratic forms of ``controllers.cascade._rotation_form``, their non-zero terms
+    in order, divided by |q|^2 (any non-zero norm).
+    """
+    for a in range(4):
+        for c in range(4):
+            qq[a, c] = qpos[i, 3 + a] * qpos[i, 3 + c]
+    n2 = qq[0, 0] + qq[1, 1] + qq[2, 2] + qq[3, 3]
+    r[0, 0] = (qq[0, 0] + qq[1, 1] - qq[2, 2] - qq[3, 3]) / n2
+    r[1, 1] = (qq[0, 0] - qq[1, 1] + qq[2, 2] - qq[3, 3]) / n2
+    r[2, 2] = (qq[0, 0] - qq[1, 1] - qq[2, 2] + qq[3, 3]) / n2
+    r[0, 1] = (-qq[0, 3] + qq[1, 2] + qq[2, 1] - qq[3, 0]) / n2
+    r[1, 0] = (qq[0, 3] + qq[1, 2] + qq[2, 1] + qq[3, 0]) / n2
+    r[0, 2] = (qq[0, 2] + qq[1, 3] + qq[2, 0] + qq[3, 1]) / n2
+    r[2, 0] = (-qq[0, 2] + qq[1, 3] - qq[2, 0] + qq[3, 1]) / n2
+    r[1, 2] = (-qq[0, 1] - qq[1, 0] + qq[2, 3] + qq[3, 2]) / n2
+    r[2, 1] = (qq[0, 1] + qq[1, 0] + qq[2, 3] + qq[3, 2]) / n2
+
+
 @njit(cache=True)
 def _core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, integ, pref, rotor_est,
           thrust, status, out):  # pragma: no cover - compiled
@@ -291,20 +314,7 @@ def _core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, integ, pref
         xd[2] = yd[0] * zd[1] - yd[1] * zd[0]
 
         # --- attitude loop --------------------------------------------------------------
-        for a in range(4):
-            for c in range(4):
-                qq[a, c] = qpos[i, 3 + a] * qpos[i, 3 + c]
-        n2 = qq[0, 0] + qq[1, 1] + qq[2, 2] + qq[3, 3]
-        # R(q): the quadratic forms of _rotation_form, its non-zero terms in order
-        r[0, 0] = (qq[0, 0] + qq[1, 1] - qq[2, 2] - qq[3, 3]) / n2
-        r[1, 1] = (qq[0, 0] - qq[1, 1] + qq[2, 2] - qq[3, 3]) / n2
-        r[2, 2] = (qq[0, 0] - qq[1, 1] - qq[2, 2] + qq[3, 3]) / n2
-        r[0, 1] = (-qq[0, 3] + qq[1, 2] + qq[2, 1] - qq[3, 0]) / n2
-        r[1, 0] = (qq[0, 3] + qq[1, 2] + qq[2, 1] + qq[3, 0]) / n2
-        r[0, 2] = (qq[0, 2] + qq[1, 3] + qq[2, 0] + qq[3, 1]) / n2
-        r[2, 0] = (-qq[0, 2] + qq[1, 3] - qq[2, 0] + qq[3, 1]) / n2
-        r[1, 2] = (-qq[0, 1] - qq[1, 0] + qq[2, 3] + qq[3, 2]) / n2
-        r[2, 1] = (qq[0, 1] + qq[1, 0] + qq[2, 3] + qq[3, 2]) / n2
+        _rotation(qpos, i, qq, r)
         collective = f[0] * r[0, 2] + f[1] * r[1, 2] + f[2] * r[2, 2]
         for c in range(3):
             e[0, c] = xd[0] * r[0, c] + xd[1] * r[1, c] + xd[2] * r[2, c]
@@ -439,15 +449,55 @@ def cascade_step(par, kv, pos, vel, quat, omega, cmd, vel_ref, acc_ff, est, flag
 
 
 @njit(cache=True)
+def drag_forces(qpos, qvel, air, drag, xfrc):  # pragma: no cover - compiled
+    """Aerodynamic drag on every body, written into ``xfrc`` (M, 3) [N, world frame].
+
+    The same law and operations as ``ptf_mujoco.wind.DragModel.force`` with the body
+    rotations given: ``v = R^T (v_air - v_body)``, ``f_b = v (k_lin + k_quad |v|)`` per
+    body axis, ``f = R f_b``.
+
+    Parameters
+    ----------
+    qpos, qvel : (M, 7), (M, 6) ndarray
+        Free-joint rows (position, quaternion w x y z; world linear velocity, ...).
+    air : (M, 3) ndarray
+        Air velocity at each body [m/s, world frame] (zeros: still air).
+    drag : (2, 3) ndarray
+        Body-axis coefficients: row 0 linear [N/(m/s)], row 1 quadratic [N/(m/s)^2].
+    xfrc : (M, 3) ndarray
+        Out: the force rows.
+    """
+    m = qpos.shape[0]
+    wk = np.empty(31)
+    r = wk[0:9].reshape((3, 3))
+    qq = wk[9:25].reshape((4, 4))
+    v = wk[25:28]
+    fb = wk[28:31]
+    for i in range(m):
+        _rotation(qpos, i, qq, r)
+        w0 = air[i, 0] - qvel[i, 0]
+        w1 = air[i, 1] - qvel[i, 1]
+        w2 = air[i, 2] - qvel[i, 2]
+        for c in range(3):
+            v[c] = w0 * r[0, c] + w1 * r[1, c] + w2 * r[2, c]
+        speed = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        for c in range(3):
+            fb[c] = v[c] * (drag[0, c] + drag[1, c] * speed)
+        for a in range(3):
+            xfrc[i, a] = r[a, 0] * fb[0] + r[a, 1] * fb[1] + r[a, 2] * fb[2]
+
+
+@njit(cache=True)
 def plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k, flags, dt, integ, pref, rotor_est,
                      thrust, status, out, sat_count, ctrl, loss, t, xfrc,
-                     force):  # pragma: no cover - compiled
+                     force, air, drag):  # pragma: no cover - compiled
     """One inner-loop step of a swarm whose state and controls are MuJoCo buffer views.
 
     Forms the leader's (row 0) position-mode command ``kp (p_ref - p) + v_ref`` with
     acceleration feed-forward ``a_ref``, runs the law in velocity mode with acceleration
-    feed-forward for all rows, applies a partial rotor loss, writes the controls and,
-    when ``force`` has rows, the followers' force disturbance.
+    feed-forward for all rows, applies a partial rotor loss, writes the controls and the
+    applied forces: every body's drag (:func:`drag_forces`) plus, when ``force`` has
+    rows, the followers' force disturbance.
 
     Parameters
     ----------
@@ -472,9 +522,11 @@ def plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k, flags, dt, integ, pref,
     t : float
         Time of this step [s] (the loss acts from ``start`` on).
     xfrc : (M, 3) ndarray
-        Force rows of ``xfrc_applied``; rows 1: are written when ``force`` has rows.
+        Force rows of ``xfrc_applied``, written.
     force : (K', 3) ndarray
-        Tabulated force disturbance (K' = 0: none).
+        Tabulated force disturbance of the followers (K' = 0: none).
+    air, drag : (M, 3), (2, 3) ndarray
+        Air velocity at each body and drag coefficients, as :func:`drag_forces`.
     """
     m = qpos.shape[0]
     cmd = cmdff[0]
@@ -496,7 +548,8 @@ def plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k, flags, dt, integ, pref,
             ctrl[i, a] = thrust[i, a]
         if status[3, i]:
             sat_count[i] += 1.0
+    drag_forces(qpos, qvel, air, drag, xfrc)
     if force.shape[0] > 0:
         for i in range(1, m):
             for a in range(3):
-                xfrc[i, a] = force[k, a]
+                xfrc[i, a] += force[k, a]

@@ -23,3 +23,25 @@ class ScenarioError(PTFError):
 
 class SimulationError(PTFError):
     """A run diverged or produced a physically impossible state."""
+
+
+class CollisionError(SimulationError):
+    """Two vehicles touched: MuJoCo found a contact between their collision geoms.
+
+    The message reads ``collision: A and B touch at t = T s``.
+
+    Attributes
+    ----------
+    vehicles : (str, str)
+        The two vehicles' names (``"leader"``, ``"follower1"``, ...), in swarm order.
+    t : float
+        Simulated time at which the contact was seen [s].
+    """
+
+    def __init__(self, vehicles: tuple[str, str], t: float):
+        self.vehicles = (str(vehicles[0]), str(vehicles[1]))
+        self.t = float(t)
+        super().__init__(f"collision: {self.vehicles[0]} and {self.vehicles[1]} touch at t = {self.t:.3f} s")
+
+    def __reduce__(self):
+        return (type(self), (self.vehicles, self.t))

@@ -6,9 +6,16 @@ it the inner loop runs every ``inner_dt`` and physics every ``dt``:
 - followers: velocity mode, the formation law's output is the velocity command;
 - leader: position mode on its reference p_0(t) with velocity and acceleration
   feed-forward (the leader knows its own plan; the followers do not);
-- wind and the force disturbance: a force on every body (``xfrc_applied``), from the
-  wind field and each body's velocity relative to the air, evaluated at every
-  inner-loop step and held over its physics substeps (at the default rates, 2 ms).
+- drag and the force disturbance: a force on every body (``xfrc_applied``), the drag
+  from each body's velocity relative to the air (at rest when the scenario has no
+  wind), plus the followers' force disturbance, evaluated at every inner-loop step and
+  held over its physics substeps (at the default rates, 2 ms).
+
+After every outer interval the plant checks the run (:meth:`MujocoPlant._check`): a
+contact between two vehicles ends it with :class:`~ptf_mujoco.errors.CollisionError`;
+divergence, a crash, a flip or a vehicle beyond the bound with
+:class:`~ptf_mujoco.errors.SimulationError`. It also tracks the smallest distance
+between two vehicles' collision hulls (:meth:`MujocoPlant.separation_report`).
 
 All N + 1 vehicles share one :class:`CascadeController` call per inner step: the
 leader's position loop (``kp (p_0 - p) + v_0``) is evaluated here and handed over as
@@ -30,9 +37,9 @@ import numpy as np
 
 from controllers.cascade import CascadeController, quat_to_rotmat
 
-from .errors import SimulationError
+from .errors import CollisionError, SimulationError
 from .scenario import Scenario
-from .vehicle import SwarmIndex, load_model, swarm_params
+from .vehicle import SwarmIndex, VehicleHulls, load_model, swarm_params
 from .wind import (
     CompositeWind,
     ConstantWind,
@@ -59,7 +66,10 @@ def inner_loop_design(params, sample_time: float, options: dict | None = None):
 
 
 def build_wind(scenario: Scenario, n_vehicles: int):
-    """The scenario's wind field (None when there is no wind) and drag model."""
+    """The scenario's wind field (None when there is no wind: still air) and drag model.
+
+    The drag model acts in either case; without wind the air is at rest.
+    """
     w = scenario.mujoco.wind
     fields = []
     if np.any(w.mean != 0):
@@ -124,9 +134,13 @@ class MujocoPlant:
         self._body = self.index.body_id
         self._thrust = np.empty((n, 4))
         self._xfrc = np.zeros((n, 3))
+        # air velocity at each body [m/s]; stays zero (still air) without wind
         self._air = np.zeros((n, 3))
+        # the drag coefficients as the compiled inner step takes them: linear, quadratic
+        self._drag_coeffs = np.ascontiguousarray(np.stack([self.drag.linear, self.drag.quadratic]))
         self._no_force = np.zeros((0, 3))
         self._bind_views()
+        self._init_separation()
         # Command and acceleration feed-forward of all N + 1 vehicles for the one inner
         # loop: row 0 the leader (its position mode as a velocity command), rows 1: the
         # followers.
@@ -242,7 +256,10 @@ class MujocoPlant:
         self.inner_steps = 0
         self._cmd[:] = 0.0
         self._acc_ff[:] = 0.0
+        self._air[:] = 0.0
         self._read()
+        self._reset_separation()
+        self._track_separation()
 
     def _read(self) -> None:
         d = self.data
@@ -286,8 +303,7 @@ class MujocoPlant:
         """The compiled inner step, or None where the controller or buffer layout rule it out.
 
         It needs the numba backend of the controller and the view layout of
-        :meth:`_bind_views` (state, controls and, with a force disturbance and no wind,
-        applied forces).
+        :meth:`_bind_views` (state, controls and applied forces).
         """
         kern = getattr(self.ctrl, "_kernel", None)
         if kern is None or self._state_views is None or self._ctrl_view is None:
@@ -318,7 +334,6 @@ class MujocoPlant:
         kp_pos, inner_dt, n_physics, dt = self._kp_pos, self.inner_dt, self.n_physics, self.scenario.dt
         loss = self._loss
         ctrl_view = self._ctrl_view
-        fast_forces = self.wind is None
         sat_count = np.zeros(self.index.n_vehicles)
         lead_cmd = cmd[0]
         for _ in range(self.n_inner):
@@ -341,11 +356,7 @@ class MujocoPlant:
                 idx.set_controls(d, thrust)
             self._thrust = thrust
             sat_count += sat
-            if fast_forces:
-                if self._has_force:
-                    self._set_force_disturbance(self._ref_force[k])
-            else:
-                self._apply_forces()
+            self._apply_forces(k)
             mujoco.mj_step(m, d, nstep=n_physics)
             self._k_inner += 1
             self.k_physics += n_physics
@@ -356,9 +367,10 @@ class MujocoPlant:
         """:meth:`step` with one compiled call per inner step (the numba backend).
 
         The same operations as the loop of :meth:`step`: the leader's command, the
-        controller update, the rotor loss, the controls and the force disturbance are
-        done by ``inner`` (``controllers.cascade_kernel.plant_inner_step``) on MuJoCo's
-        buffers; the wind forces (when there is wind) and ``mj_step`` stay here.
+        controller update, the rotor loss, the controls, the drag and the force
+        disturbance are done by ``inner`` (``controllers.cascade_kernel.plant_inner_step``)
+        on MuJoCo's buffers; the wind field's air velocity (when there is wind) and
+        ``mj_step`` stay here.
         """
         m, d, ctrl = self.model, self.data, self.ctrl
         cmd, aff = self._cmd, self._acc_ff
@@ -374,7 +386,7 @@ class MujocoPlant:
         kv, integ, pref, est = ctrl._kv, ctrl.integrator, ctrl.prefilter, ctrl.rotor_estimate
         qpos, qvel = self._qpos_view, self._qvel_view
         ctrl_view, loss, cmdff = self._ctrl_view, self._loss_row, self._cmdff
-        with_wind = self.wind is not None
+        wind, air, drag = self.wind, self._air, self._drag_coeffs
         xfrc = self._xfrc_view
         sat_count = np.zeros(self.index.n_vehicles)
         for _ in range(self.n_inner):
@@ -382,11 +394,10 @@ class MujocoPlant:
             if k >= self.REFERENCE_BLOCK:
                 self._reference_block(self._k_inner)
                 k = 0
-            force = self._no_force if with_wind else self._ref_force_rows
+            if wind is not None:
+                air[...] = wind.velocity(self.t, qpos[:, :3])
             inner(par, kv, qpos, qvel, cmdff, self._ref, k, flags, inner_dt, integ, pref, est, thrust,
-                  status, out, sat_count, ctrl_view, loss, self.t, xfrc, force)
-            if with_wind:
-                self._apply_forces()
+                  status, out, sat_count, ctrl_view, loss, self.t, xfrc, self._ref_force_rows, air, drag)
             mujoco.mj_step(m, d, nstep=n_physics)
             self._k_inner += 1
             self.k_physics += n_physics
@@ -404,32 +415,113 @@ class MujocoPlant:
         self.vel_cmd = self.ctrl.vel_cmd_limited[1:].copy()
         self.saturated = sat_count[1:] > 0
         self._read()
+        self._track_separation()
         self._check()
 
-    def _set_force_disturbance(self, force: np.ndarray) -> None:
-        """Apply the followers' force disturbance (3,) [N] with no wind (leader: none)."""
-        if self._xfrc_view is not None:
-            self._xfrc_view[1:] = force  # row 0 (the leader) stays zero
-        else:
-            x = self._xfrc
-            x[0] = 0.0
-            x[1:] = force
-            self.data.xfrc_applied[self._body, :3] = x
+    def _apply_forces(self, k: int) -> None:
+        """Drag on every body plus the followers' force disturbance, into ``xfrc_applied``.
 
-    def _apply_forces(self) -> None:
-        if self.wind is None and not self._has_force:
-            return
-        d = self.data
-        self._xfrc[:] = 0.0
+        ``k`` is this inner step's row of the tabulated force disturbance. Without wind
+        the air is at rest and the drag comes from the body velocities alone.
+        """
+        pos, vel, quat, _ = self._state()
         if self.wind is not None:
-            pos = self.index.positions(d)
-            vel = self.index.linear_velocities(d)
-            self._air = self.wind.velocity(self.t, pos)
-            rot = quat_to_rotmat(self.index.quaternions(d))
-            self._xfrc += self.drag.force(self._air, vel, rotation=rot)
+            self._air[...] = self.wind.velocity(self.t, pos)
+        f = self.drag.force(self._air, vel, rotation=quat_to_rotmat(quat))
         if self._has_force:
-            self._xfrc[1:] += self._force_dist(self.t)
-        d.xfrc_applied[self._body, :3] = self._xfrc
+            f[1:] += self._ref_force[k]
+        if self._xfrc_view is not None:
+            self._xfrc_view[...] = f
+        else:
+            self._xfrc[...] = f
+            self.data.xfrc_applied[self._body, :3] = f
+
+    # ------------------------------------------------------------------ separation
+    #: Prefilter margin of the hull separation [m]: the exact distance is computed for
+    #: the pairs whose bounding spheres are less than this apart.
+    HULL_MARGIN = 0.5
+
+    def _init_separation(self) -> None:
+        """Pairs of vehicles and their hulls, for the contact check and the separation."""
+        hulls = VehicleHulls.from_model(self.model, self.index, source=self.scenario.mujoco.model)
+        self.hulls = hulls
+        i, j = np.triu_indices(self.index.n_vehicles, 1)
+        self._pair_i, self._pair_j = i, j
+        self._pair_rsum = hulls.radius[i] + hulls.radius[j]
+        # every pair of collision geoms of each vehicle pair (one pair for the generated model)
+        self._pair_geoms = [[(int(a), int(b)) for a in hulls.geoms[p] for b in hulls.geoms[q]]
+                            for p, q in zip(i, j)]
+
+    def _reset_separation(self) -> None:
+        # (distance [m], pair index, t [s]): the smallest exact hull distance seen, and the
+        # smallest lower bound of the pairs that stayed outside the prefilter
+        self._sep_exact = (np.inf, -1, np.nan)
+        self._sep_bound = (np.inf, -1, np.nan)
+
+    def _track_separation(self) -> None:
+        """Update the smallest hull separation with the current state (time ``self.t``).
+
+        A centre-distance prefilter on all pairs; the exact distance
+        (``mj_geomDistance`` on current kinematics) only for pairs whose bounding spheres
+        are within :attr:`HULL_MARGIN`.
+        """
+        pos = self.positions
+        diff = pos[self._pair_i] - pos[self._pair_j]
+        gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        gap -= self._pair_rsum  # lower bound of each pair's hull distance
+        p = int(gap.argmin())
+        g = float(gap[p])
+        if not g < self.HULL_MARGIN:
+            if g < self._sep_bound[0]:  # (NaN compares false: a diverged state is skipped)
+                self._sep_bound = (g, p, self.t)
+            return
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)  # geom poses of the current state (no effect on the run)
+        close = np.flatnonzero(gap < self.HULL_MARGIN)
+        best = self._sep_exact
+        for q in close:
+            q = int(q)
+            reach = float(gap[q]) + 2.0 * float(self._pair_rsum[q])  # above any hull distance
+            dist = min(mujoco.mj_geomDistance(m, d, a, b, reach, None) for a, b in self._pair_geoms[q])
+            if dist < best[0]:
+                best = (dist, q, self.t)
+        self._sep_exact = best
+        gap[close] = np.inf
+        p = int(gap.argmin())
+        g = float(gap[p])
+        if g < self._sep_bound[0]:
+            self._sep_bound = (g, p, self.t)
+
+    def separation_report(self) -> dict:
+        """The smallest distance between two vehicles' hulls since :meth:`reset`.
+
+        Sampled at the reset and after every outer interval. Pairs whose bounding
+        spheres come within :attr:`HULL_MARGIN` get MuJoCo's exact geom distance
+        (negative: penetration depth); the others only the lower bound centre distance
+        minus both bounding radii, which is at least the margin.
+
+        Returns
+        -------
+        dict
+            ``min_hull_separation`` [m]: the smallest exact distance when it is no larger
+            than every lower bound, otherwise the smallest lower bound;
+            ``min_hull_separation_exact`` (bool): which of the two it is;
+            ``min_hull_pair`` ([name, name], swarm order) and ``min_hull_time`` [s]:
+            where and when. Before any finite sample: ``inf``, ``[]`` and ``None``.
+        """
+        exact, bound = self._sep_exact, self._sep_bound
+        is_exact = exact[1] >= 0 and exact[0] <= bound[0]
+        dist, pair, t = exact if is_exact else bound
+        if pair < 0:
+            return {"min_hull_separation": float("inf"), "min_hull_separation_exact": False,
+                    "min_hull_pair": [], "min_hull_time": None}
+        names = self.index.names
+        return {
+            "min_hull_separation": float(dist),
+            "min_hull_separation_exact": bool(is_exact),
+            "min_hull_pair": [names[int(self._pair_i[pair])], names[int(self._pair_j[pair])]],
+            "min_hull_time": float(t),
+        }
 
     _fatal_idx = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                                             mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL)])
@@ -438,9 +530,13 @@ class MujocoPlant:
         """Stop a run that has left the physically meaningful envelope.
 
         A cheap combined test runs every outer step; only when it trips do the
-        individual checks below run, to name the vehicle and the cause.
+        individual checks below run, to name the vehicle and the cause. Contacts are
+        looked at only when MuJoCo has any (``ncon > 0``): those of the last physics
+        substep, so a touch that begins and ends within one outer interval is missed.
         """
         d = self.data
+        if d.ncon:
+            self._check_contacts()
         mj = self.scenario.mujoco
         pos = self.positions
         q12 = self.index.quaternions(d)[:, 1:3]
@@ -457,6 +553,18 @@ class MujocoPlant:
                 and np.einsum("ij,ij->i", rel, rel).max() <= mj.bound * mj.bound):
             return
         self._check_detail()
+
+    def _check_contacts(self) -> None:
+        """Raise :class:`CollisionError` if MuJoCo has a contact between two vehicles."""
+        d = self.data
+        n = d.ncon
+        owner = self.hulls.geom_vehicle[d.contact.geom[:n]]  # (ncon, 2) vehicle rows, -1: none
+        hit = (owner[:, 0] >= 0) & (owner[:, 1] >= 0) & (owner[:, 0] != owner[:, 1])
+        hit &= d.contact.exclude[:n] == 0  # a contact in the margin's gap is no touch
+        if hit.any():
+            a, b = sorted(int(r) for r in owner[int(np.flatnonzero(hit)[0])])
+            names = self.index.names
+            raise CollisionError((names[a], names[b]), self.t)
 
     def _check_detail(self) -> None:
         mj = self.scenario.mujoco
@@ -496,7 +604,7 @@ class MujocoPlant:
         return {
             "quat": self.index.quaternions(self.data).copy(),
             "rotor_thrust": self.index.rotor_thrusts(self.data).copy(),
-            "wind": self._air.copy() if self.wind is not None else np.zeros((self.index.n_vehicles, 3)),
+            "wind": self._air.copy(),
         }
 
     def interval_extras(self) -> dict:

@@ -471,3 +471,52 @@ class SwarmIndex:
     def imu_quaternions(self, data: mujoco.MjData) -> np.ndarray:
         """(N+1, 4) IMU-site orientation sensors, w x y z."""
         return data.sensordata[self._squat]
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleHulls:
+    """The collision geoms of each vehicle of a swarm model (its "hull").
+
+    A vehicle's hull is the set of its geoms that take part in contacts (``contype`` or
+    ``conaffinity`` non-zero); in the generated model that is one cylinder, ``B_hull``.
+
+    Attributes
+    ----------
+    geom_vehicle : (ngeom,) ndarray of int
+        Row (in :class:`SwarmIndex` order) of the vehicle owning each collision geom;
+        -1 for geoms of no vehicle (the ground) and for geoms without contacts.
+    geoms : tuple of ndarray of int
+        Collision geom ids of each vehicle, row 0 the leader.
+    radius : (N+1,) ndarray
+        Radius of a sphere about each body's origin that holds all its collision geoms
+        (their ``geom_rbound`` about their own centres, moved out by their offsets) [m].
+    """
+
+    geom_vehicle: np.ndarray
+    geoms: tuple[np.ndarray, ...]
+    radius: np.ndarray
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel, index: SwarmIndex,
+                   source: str = _MODEL_LABEL) -> VehicleHulls:
+        """Find the collision geoms of every vehicle of ``index``.
+
+        Raises
+        ------
+        ScenarioError
+            A vehicle has no geom that takes part in contacts.
+        """
+        collides = (np.asarray(model.geom_contype) != 0) | (np.asarray(model.geom_conaffinity) != 0)
+        owner = np.full(model.nbody, -1, dtype=np.intp)
+        owner[index.body_id] = np.arange(index.n_vehicles)
+        geom_vehicle = np.where(collides, owner[model.geom_bodyid], -1)
+        geoms, radius = [], np.zeros(index.n_vehicles)
+        for row, name in enumerate(index.names):
+            ids = np.flatnonzero(geom_vehicle == row)
+            if ids.size == 0:
+                raise ScenarioError(source, f"body {name}", "has no collision geom (contype or conaffinity > 0)")
+            geoms.append(_readonly(ids))
+            offset = np.linalg.norm(model.geom_pos[ids], axis=1)
+            radius[row] = float(np.max(offset + model.geom_rbound[ids]))
+        radius.setflags(write=False)
+        return cls(geom_vehicle=_readonly(geom_vehicle), geoms=tuple(geoms), radius=radius)

@@ -168,3 +168,73 @@ def test_importing_the_controller_module_does_not_import_numba():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                          text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# ---- drag in the compiled plant step ------------------------------------------------------
+
+
+def _drag_reference(air, qpos, qvel, linear, quadratic):
+    """The numpy drag: ptf_mujoco.wind.DragModel along the body axes of each row."""
+    from controllers.cascade import quat_to_rotmat
+    from ptf_mujoco.wind import DragModel
+
+    drag = DragModel(linear=linear, quadratic=quadratic)
+    return drag.force(air, qvel[:, :3], rotation=quat_to_rotmat(qpos[:, 3:]))
+
+
+@pytest.mark.parametrize("m", [1, 7, 25])
+@pytest.mark.parametrize("still", [True, False], ids=["still_air", "wind"])
+def test_compiled_drag_matches_the_numpy_drag_model(m, still):
+    pytest.importorskip("numba")
+    from controllers import cascade_kernel as kern
+    from ptf_mujoco.wind import X2_LINEAR_DRAG, X2_QUADRATIC_DRAG
+
+    rng = np.random.default_rng(7 * m + still)
+    worst = 0.0
+    for coeffs in ((X2_LINEAR_DRAG, X2_QUADRATIC_DRAG), (rng.uniform(0, 1, 3), rng.uniform(0, 0.1, 3))):
+        drag = np.ascontiguousarray(np.stack([np.broadcast_to(c, 3) for c in coeffs]), dtype=float)
+        for _ in range(50):
+            pos, vel, quat, omega = _random_state(rng, m, 6.0)
+            qpos = np.hstack([pos, quat])
+            qvel = np.hstack([vel, omega])
+            air = np.zeros((m, 3)) if still else rng.normal(scale=5.0, size=(m, 3))
+            xfrc = np.full((m, 3), np.nan)
+            kern.drag_forces(qpos, qvel, air, drag, xfrc)
+            ref = _drag_reference(air, qpos, qvel, drag[0], drag[1])
+            worst = max(worst, float(np.max(np.abs(xfrc - ref))))
+    assert worst <= TOL  # forces up to ~10 N: a few ulp
+    # at rest in still air: exactly no force
+    qpos = np.hstack([np.zeros((m, 3)), quat])
+    xfrc = np.full((m, 3), np.nan)
+    kern.drag_forces(qpos, np.zeros((m, 6)), np.zeros((m, 3)), drag, xfrc)
+    assert np.all(xfrc == 0.0)
+
+
+def test_plant_inner_step_writes_drag_plus_the_followers_force_disturbance(setup, monkeypatch):
+    pytest.importorskip("numba")
+    params, design = setup
+    m = 7
+    fast, _ = _pair(params, design, m, monkeypatch)
+    kern = fast._kernel
+    rng = np.random.default_rng(11)
+    pos, vel, quat, omega = _random_state(rng, m, 2.0)
+    qpos, qvel = np.hstack([pos, quat]), np.hstack([vel, omega])
+    drag = np.array([[0.59, 0.59, 0.0], [0.018, 0.018, 0.036]])
+    air = rng.normal(scale=3.0, size=(m, 3))
+    blocks = 8
+    ref = np.ascontiguousarray(rng.normal(size=(3, blocks, 3)))
+    force = np.ascontiguousarray(rng.normal(size=(blocks, 3)))
+    k = 5
+    for rows in (force, np.zeros((0, 3))):
+        par, flags = fast._kernel_args(0.002)
+        thrust, status, out = fast._kernel_outputs()
+        xfrc = np.full((m, 3), np.nan)
+        ctrl = np.zeros((m, 4))
+        kern.plant_inner_step(par, fast._kv, qpos, qvel, np.zeros((2, m, 3)), ref, k, flags | kern.F_ACC_FF,
+                              0.002, fast.integrator, fast.prefilter, fast.rotor_estimate, thrust, status, out,
+                              np.zeros(m), ctrl, np.array([np.inf, 0.0, 0.0, 1.0]), 0.0, xfrc, rows, air, drag)
+        expected = _drag_reference(air, qpos, qvel, drag[0], drag[1])
+        if rows.shape[0]:
+            expected[1:] += rows[k]  # the leader (row 0) gets drag only
+        np.testing.assert_allclose(xfrc, expected, rtol=0, atol=TOL)
+        assert np.array_equal(ctrl, thrust)
