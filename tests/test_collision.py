@@ -135,7 +135,10 @@ def _converging_scenario() -> dict:
 
 def test_a_run_that_flies_two_followers_together_fails_with_a_collision_reason():
     scenario = parse_scenario(_converging_scenario())
-    run = run_controller(scenario, scenario.controllers[0])
+    spec = scenario.controllers[0]
+    if hasattr(spec, "safety"):  # a collision-avoidance filter would keep them apart: off
+        spec = dataclasses.replace(spec, safety="none")
+    run = run_controller(scenario, spec)
     assert run.extra["status"] == "failed"
     reason = run.extra["reason"]
     assert reason.startswith("collision: follower2 and follower5 touch at t = "), reason
