@@ -60,15 +60,24 @@ def per_run_times(plan, group, duration: float, repeats: int) -> dict:
     return {k: statistics.median(v) for k, v in parts.items()}
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished (joined) children."""
+    import resource
+
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
 def sweep_wall(plan, tasks, workers: int) -> dict:
-    """Wall time of flying ``tasks``: end to end and in steady state."""
+    """Wall time of flying ``tasks``: end to end and in steady state; CPU time used."""
     stamps = []
-    t0 = time.perf_counter()
+    c0, t0 = _cpu(), time.perf_counter()
     sw._run_local(plan, tasks, workers, lambda k, gi, row: stamps.append(time.perf_counter()))
-    end = time.perf_counter()
+    end, c1 = time.perf_counter(), _cpu()
     steady_runs = len(stamps) - workers
     steady = (stamps[-1] - stamps[workers - 1]) / steady_runs if steady_runs > 0 else float("nan")
-    return {"wall": end - t0, "per_run_end_to_end": (end - t0) / len(tasks), "per_run_steady": steady}
+    return {"wall": end - t0, "per_run_end_to_end": (end - t0) / len(tasks), "per_run_steady": steady,
+            "cpu_per_run": (c1 - c0) / len(tasks)}
 
 
 def main() -> int:
@@ -86,6 +95,7 @@ def main() -> int:
 
     jit = "numpy (PTF_MUJOCO_NO_JIT=1)" if os.environ.get("PTF_MUJOCO_NO_JIT") == "1" else "compiled if numba loads"
     print(f"hexagon_case1 runs from hexagon_envelope starts; T_p = {tp:g} s; inner loop: {jit}")
+    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (other work on the machine skews the ratios)")
 
     per_run_times(plan, group, 0.01, 1)  # this process's start: imports, design, kernel
     d1, d2 = max(tp + 1.0, 5.0), 20.0
@@ -112,9 +122,10 @@ def main() -> int:
     print(f"\n2. {len(tasks)} runs of {dur:g} s")
     for name, r in (("1 worker", one), (f"{args.workers} workers", many)):
         print(f"   {name:<10} wall {r['wall']:7.2f} s, {1e3 * r['per_run_end_to_end']:7.1f} ms/run end to end, "
-              f"{1e3 * r['per_run_steady']:7.1f} ms/run steady")
+              f"{1e3 * r['per_run_steady']:7.1f} ms/run steady, {1e3 * r['cpu_per_run']:7.1f} ms CPU/run")
     print(f"   speed-up end to end         {one['wall'] / many['wall']:8.2f}x")
     print(f"   speed-up steady state       {one['per_run_steady'] / many['per_run_steady']:8.2f}x   (target >= 1.7x)")
+    print(f"   load average now             {os.getloadavg()[0]:8.2f}")
     print("\n3. aggregate")
     print(f"   {args.workers} workers end to end       {dur / many['per_run_end_to_end']:8.1f}x real time")
     print(f"   {args.workers} workers steady state     {dur / many['per_run_steady']:8.1f}x real time   (target >= 50x)")

@@ -530,12 +530,17 @@ def _run_local(plan: Plan, tasks, workers: int, emit) -> None:
         pool.join()
 
 
-def _run_ray(plan: Plan, tasks, workers: int, address: str | None, emit) -> None:
+def _import_ray():
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report from a testbed
     try:
         import ray
     except ImportError:
         raise PTFError("--backend ray needs Ray, which is not installed: pip install 'ptf-mujoco[cluster]'") from None
+    return ray
+
+
+def _run_ray(plan: Plan, tasks, workers: int, address: str | None, emit) -> None:
+    ray = _import_ray()
     import logging
 
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING, ignore_reinit_error=True)
@@ -798,6 +803,8 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
     sweep = load_sweep(path, samples=samples)
     if address and backend != "ray":
         raise ScenarioError(path, "--address", "is for --backend ray")
+    if backend == "ray":
+        _import_ray()  # before anything is written
     workers = workers or default_workers()
     plan = sweep.plan
     out = Path("out") / "sweeps" / sweep.name if out is None else Path(out)

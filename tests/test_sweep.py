@@ -213,3 +213,12 @@ def test_ray_backend_equals_local(reference, tmp_path):
     out = tmp_path / "ray"
     assert sw.run_sweep(TINY, out=out, workers=2, samples=SAMPLES, backend="ray", stream=io.StringIO()) == 0
     assert _without_wall(out / "runs.csv") == _without_wall(reference / "runs.csv")
+
+
+def test_ray_missing_names_the_extra(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    out = tmp_path / "noray"
+    assert main(["sweep", str(TINY), "--out", str(out), "--samples", "1", "--backend", "ray"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "ptf-mujoco[cluster]" in err
+    assert not out.exists()
