@@ -116,11 +116,11 @@ class SafetyReport:
     modified : (N,) bool ndarray
         Followers whose command went through a QP (the others got v_nom unchanged).
     n_qp : int
-        QPs solved (one per modified follower, two for a fallback).
+        QPs solved (one per modified follower, one more for a fallback or an escape).
     n_infeasible : int
         Followers whose QP was infeasible and got the fallback command.
     deadlock : (N,) bool ndarray
-        Followers that got the right-hand lateral bias this call.
+        Followers that got the right-hand lateral bias or the vertical escape this call.
     h : (N, N+1) ndarray
         h_ij of follower i (row) and vehicle j (column 0 the leader) [m^2]; +inf on
         i's own column and beyond the sensing range.
@@ -178,6 +178,12 @@ class SafetyFilter:
     deadlock_bias : float
         Lateral speed added to the nominal command of a head-on, stalled follower,
         to its right (the right-hand rule) [m/s].
+    escape_stall : float
+        A follower with two or more active rows is trapped when its solution's velocity
+        relative to v0 is below this fraction of its nominal one's (docs/safety.md).
+    escape_bias : float
+        Vertical speed added to a trapped follower's nominal command, away from the
+        active rows' vehicles, before one more QP [m/s]. 0 turns the rule off.
     fallback_weight : float
         Weight rho of the squared worst barrier violation in the fallback QP, used when
         a follower's QP is infeasible (e.g. squeezed between two vehicles closer than D,
@@ -207,6 +213,8 @@ class SafetyFilter:
         deadlock_angle_deg: float = 10.0,
         deadlock_stall: float = 0.5,
         deadlock_bias: float = 0.5,
+        escape_stall: float = 0.1,
+        escape_bias: float = 0.5,
         fallback_weight: float = 1e4,
         tol: float = 1e-9,
     ):
@@ -226,6 +234,10 @@ class SafetyFilter:
             raise ValueError(f"deadlock_stall = {deadlock_stall:g} must be in [0, 1]")
         if not deadlock_bias >= 0:
             raise ValueError(f"deadlock_bias = {deadlock_bias:g} must be >= 0 m/s")
+        if not (0 <= escape_stall <= 1 and escape_bias >= 0):
+            raise ValueError(
+                f"escape_stall = {escape_stall:g} must be in [0, 1], escape_bias = {escape_bias:g} >= 0 m/s"
+            )
         self.distance = float(distance)
         self.kappa = float(kappa)
         self.vertical_scale = float(vertical_scale)
@@ -235,6 +247,8 @@ class SafetyFilter:
         self.deadlock_cos = math.cos(math.radians(deadlock_angle_deg))
         self.deadlock_stall = float(deadlock_stall)
         self.deadlock_bias = float(deadlock_bias)
+        self.escape_stall = float(escape_stall)
+        self.escape_bias = float(escape_bias)
         self.fallback_weight = float(fallback_weight)
         self.tol = float(tol)
         self._w = np.array([1.0, 1.0, self.vertical_scale**2])
@@ -362,6 +376,7 @@ class SafetyFilter:
         out = v_nom.copy()
         n_active = n_qp = n_inf = 0
         H3, tol, lo, hi = self._H3, self.tol, 3, 4 + n
+        escape = self.escape_bias > 0.0
         for i in np.flatnonzero(todo):
             x, _, flag, info = daqp.solve(H3, -vn[i], A[i], bu[i], bl[i], primal_tol=tol)
             n_qp += 1
@@ -371,10 +386,41 @@ class SafetyFilter:
                 n_inf += 1
             else:
                 lam = info["lam"][lo:hi]
+                if escape and np.count_nonzero(lam) >= 2:
+                    x, lam, extra = self._escape(vn[i], v0, x, lam, A[i], bu[i], bl[i])
+                    n_qp += extra
+                    deadlock[i] |= extra > 0
             out[i] = x
             n_active += int(np.count_nonzero(lam))
         self.report = SafetyReport(n_active, todo, n_qp, n_inf, deadlock, h)
         return out
+
+    def _escape(self, vn, v0, x, lam, A, bu, bl):
+        """Vertical escape from a trap of two or more active rows (the second deadlock rule).
+
+        When the solution's velocity relative to v0 is below escape_stall of the nominal
+        one's (and that is above 0.5 m/s), add escape_bias vertically to the nominal
+        command and solve once more: up when the active rows' vehicles are on average
+        level or below (the sum of their normals' z components <= 0), down otherwise.
+        Returns the command, the active rows' multipliers and the extra QPs (0 or 1).
+        """
+        w = vn - v0
+        ww = w @ w
+        dx = x - v0
+        if not (ww > 0.25 and dx @ dx < self.escape_stall**2 * ww):
+            return x, lam, 0
+        best = None
+        for sign in (1.0, -1.0):
+            v2 = v0.copy()
+            v2[2] += sign * self.escape_bias
+            x2, _, flag, info = daqp.solve(self._H3, -v2, A, bu, bl, primal_tol=self.tol)
+            if flag in _DAQP_OK:
+                d2 = x2 - v0
+                if best is None or d2 @ d2 > best[0] * (1.0 + 1e-9):
+                    best = (d2 @ d2, x2, info["lam"][3 : 3 + lam.size])
+        if best is None or best[0] <= dx @ dx:
+            return x, lam, 2
+        return best[1], best[2], 2
 
     def _fallback(self, vn, A, bu, bl):
         """Infeasible QP: keep the speed set, soften the barrier rows by one common slack

@@ -317,6 +317,35 @@ def test_deadlock_rule_turns_right():
     np.testing.assert_allclose(out[0], -out[1], atol=1e-9)
 
 
+# A follower trapped between the leader and two followers at their slots, its own slot on
+# the far side of the leader: a snapshot (relative to the leader) of a stall seen in the
+# random assemblies with the vertical escape off.
+TRAP_START = np.array(
+    [[-0.7897, -0.5759, -0.0958], [-0.3691, -1.4686, -0.258], [-1.0266, 1.092, -0.25],
+     [1.4698, 0.3723, -0.25], [0.4294, 1.4528, 0.25], [-1.65, -0.3333, 0.3527]]
+)
+TRAP_GOALS = np.array(
+    [[1.0404, -1.0805, 0.25], [-0.4155, -1.4413, -0.25], [-1.0404, 1.0805, -0.25],
+     [1.456, 0.3608, -0.25], [0.4155, 1.4413, 0.25], [-1.456, -0.3608, 0.25]]
+)
+
+
+def hovering_leader(t):
+    return np.array([0.0, 0.0, 3.0]), np.zeros(3)
+
+
+@pytest.mark.parametrize("lag", [False, True], ids=["integrator", "lag"])
+def test_trapped_follower_escapes_vertically(lag):
+    start = TRAP_START + [0.0, 0.0, 3.0]
+    filt = SafetyFilter()
+    d_ff, d_fl, arrived, _ = fly(filt, start, TRAP_GOALS, hovering_leader, 8.0, lag=lag, goals_move=True)
+    assert np.all(arrived <= 5.0), arrived  # measured 3.35 s (integrator), 3.4 s (lag)
+    assert d_ff >= FF_BOUND and d_fl >= FL_BOUND
+    filt = SafetyFilter(escape_bias=0.0)
+    _, _, arrived, _ = fly(filt, start, TRAP_GOALS, hovering_leader, 8.0, lag=lag, goals_move=True)
+    assert np.isnan(arrived[0]) and np.isnan(arrived[5])  # without the rule it stays
+
+
 @pytest.mark.parametrize("lag", [False, True], ids=["integrator", "lag"])
 def test_antipodal_swap_around_a_moving_leader(lag):
     """Six followers on a circle of radius 4 m (at +-0.25 m) swap with their antipodes
@@ -336,14 +365,14 @@ def test_antipodal_swap_around_a_moving_leader(lag):
     # round the ring of radius 1 m (the leader's circle) + D that the six share about the
     # centre costs the half circumference at reduced speed; the barrier's braking before
     # it (each follower gets half of a pair's closing speed, kappa (d^2 - D^2) / (4 d),
-    # 1.1 m/s at d = 2 m) dominates. Measured: 4.0-5.4 s, i.e. 0.7-2.1 s of encounter.
+    # 1.1 m/s at d = 2 m) dominates. Measured: 4.0-5.6 s, i.e. 0.7-2.4 s of encounter.
     t_bound = 2.0 * free_flight_time(8.0)
     assert np.all(arrived <= t_bound), (arrived, t_bound)
 
 
 def test_random_assembly_keeps_hulls_apart():
     """Followers from random starts (>= 1 m apart) form up round a leader flying
-    straight at 1.8 m/s, through the lag: no pair below its bound."""
+    straight at 1.8 m/s, through the lag: no pair below its bound, all in their slots."""
     rng = np.random.default_rng(6)
     worst_ff = worst_fl = math.inf
     for _ in range(8):
@@ -356,8 +385,9 @@ def test_random_assembly_keeps_hulls_apart():
             return start + v0 * t, v0
 
         goals = hexagon(phase=rng.uniform(0, np.pi))[rng.permutation(6)]
-        d_ff, d_fl, _, _ = fly(SafetyFilter(), p[1:], goals, leader, 6.0, lag=True, goals_move=True)
+        d_ff, d_fl, arrived, _ = fly(SafetyFilter(), p[1:], goals, leader, 8.0, lag=True, goals_move=True)
         worst_ff, worst_fl = min(worst_ff, d_ff), min(worst_fl, d_fl)
+        assert np.all(arrived < 8.0), arrived
     assert worst_ff >= FF_BOUND and worst_fl >= FL_BOUND
 
 
