@@ -1,6 +1,6 @@
 """Speed of ``ptf-mujoco sweep`` on the hexagon: per-run fixed cost, worker scaling, real-time factor.
 
-    python benchmarks/bench_sweep.py [--samples 6] [--repeats 3] [--workers 2]
+    python benchmarks/bench_sweep.py [--samples 6] [--repeats 3] [--workers 2] [--rounds 3]
 
 Three measurements, all within this one run of the script (the ratios are what count):
 
@@ -16,6 +16,7 @@ Three measurements, all within this one run of the script (the ratios are what c
    spawned workers. Both end to end (including the workers' start: imports, model,
    inner-loop design, the compiled kernel's cache) and in steady state (from the
    N-th finished run to the last, so each worker's first run, which pays its start, is left out).
+   The two alternate over several rounds, since other work on the machine skews single rounds.
 3. Aggregate real-time factor: simulated seconds flown per wall-clock second.
 """
 
@@ -85,6 +86,7 @@ def main() -> int:
     ap.add_argument("--samples", type=int, default=6, help="starts per graph for the scaling test (4 graphs)")
     ap.add_argument("--repeats", type=int, default=3, help="repeats of each per-run timing")
     ap.add_argument("--workers", type=int, default=2, help="pool size to compare with one worker")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of the scaling test")
     args = ap.parse_args()
 
     sweep = sw.load_sweep(ROOT / "scenarios" / "sweeps" / "hexagon_envelope.toml", samples=max(args.samples, 3))
@@ -117,18 +119,28 @@ def main() -> int:
 
     tasks = plan.tasks()[: 4 * args.samples]
     dur = plan.duration
-    one = sweep_wall(plan, tasks, 1)
-    many = sweep_wall(plan, tasks, args.workers)
-    print(f"\n2. {len(tasks)} runs of {dur:g} s")
-    for name, r in (("1 worker", one), (f"{args.workers} workers", many)):
-        print(f"   {name:<10} wall {r['wall']:7.2f} s, {1e3 * r['per_run_end_to_end']:7.1f} ms/run end to end, "
-              f"{1e3 * r['per_run_steady']:7.1f} ms/run steady, {1e3 * r['cpu_per_run']:7.1f} ms CPU/run")
-    print(f"   speed-up end to end         {one['wall'] / many['wall']:8.2f}x")
-    print(f"   speed-up steady state       {one['per_run_steady'] / many['per_run_steady']:8.2f}x   (target >= 1.7x)")
-    print(f"   load average now             {os.getloadavg()[0]:8.2f}")
+    print(f"\n2. {len(tasks)} runs of {dur:g} s, {args.rounds} rounds alternating 1 and {args.workers} workers")
+    ratios, ratios_e2e, rt, rt_e2e = [], [], [], []
+    for rnd in range(args.rounds):
+        load0 = os.getloadavg()[0]
+        one = sweep_wall(plan, tasks, 1)
+        many = sweep_wall(plan, tasks, args.workers)
+        for name, r in (("1 worker", one), (f"{args.workers} workers", many)):
+            print(f"   round {rnd + 1} {name:<10} wall {r['wall']:6.2f} s, {1e3 * r['per_run_end_to_end']:6.1f} ms/run "
+                  f"end to end, {1e3 * r['per_run_steady']:6.1f} ms/run steady, {1e3 * r['cpu_per_run']:6.1f} ms CPU/run")
+        ratios.append(one["per_run_steady"] / many["per_run_steady"])
+        ratios_e2e.append(one["wall"] / many["wall"])
+        rt.append(dur / many["per_run_steady"])
+        rt_e2e.append(dur / many["per_run_end_to_end"])
+        print(f"   round {rnd + 1} speed-up {ratios[-1]:.2f}x steady, {ratios_e2e[-1]:.2f}x end to end; "
+              f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after")
+    print(f"   speed-up steady state        median {statistics.median(ratios):.2f}x, best {max(ratios):.2f}x"
+          f"   (target >= 1.7x)")
+    print(f"   speed-up end to end          median {statistics.median(ratios_e2e):.2f}x, best {max(ratios_e2e):.2f}x")
     print("\n3. aggregate")
-    print(f"   {args.workers} workers end to end       {dur / many['per_run_end_to_end']:8.1f}x real time")
-    print(f"   {args.workers} workers steady state     {dur / many['per_run_steady']:8.1f}x real time   (target >= 50x)")
+    print(f"   {args.workers} workers steady state     median {statistics.median(rt):.1f}x, best {max(rt):.1f}x real time"
+          f"   (target >= 50x)")
+    print(f"   {args.workers} workers end to end       median {statistics.median(rt_e2e):.1f}x, best {max(rt_e2e):.1f}x real time")
     return 0
 
 

@@ -313,8 +313,8 @@ def _blame(exc: ScenarioError, file: str, g: Group, duration, folder: Path) -> S
     if g.graph != "base" and (f == "graph" or f.startswith("graph.")):
         return ScenarioError(file, f"graphs.{g.graph}" + f[len("graph"):], exc.problem, exc.valid)
     if g.faults not in ("base", "none") and f.startswith("faults"):
-        return ScenarioError(str(folder / g.faults), f, exc.problem + f" (with the sweep's graph '{g.graph}')",
-                             exc.valid)
+        context = "" if g.graph == "base" else f" (with the sweep's graph '{g.graph}')"
+        return ScenarioError(str(folder / g.faults), f, exc.problem + context, exc.valid)
     if duration is not None and f == "duration":
         return ScenarioError(file, "duration", exc.problem, exc.valid)
     if f.startswith("followers"):
