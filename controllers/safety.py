@@ -9,12 +9,13 @@ the barrier is
     h_ij = (p_i - p_j)^T W (p_i - p_j) - D^2,      W = S^2 = diag(1, 1, s^2),
 
 and the safe set h_ij >= 0 is forward invariant under dh_ij/dt >= -kappa h_ij
-(Wang et al., eq. 7 with the extended class-K function kappa h). With
-r_ij = p_i - p_j this is, per pair,
+(Wang et al.'s barrier certificate, with the extended class-K function kappa h).
+With r_ij = p_i - p_j this is, per pair,
 
     2 r_ij^T W (v_i - v_j) >= -kappa h_ij.
 
-Follower i enforces, on its own command v_i only (Wang et al., Sec. IV-B),
+Follower i enforces, on its own command v_i only (Wang et al.'s decentralised
+certificates, each follower of a pair taking half),
 
     2 r_ij^T W (v_i - v_0) >= -(kappa / 2) h_ij      (follower j: each takes half)
     2 r_i0^T W (v_i - v_0) >= -kappa h_i0            (leader: it does not cooperate)
@@ -116,7 +117,8 @@ class SafetyReport:
     modified : (N,) bool ndarray
         Followers whose command went through a QP (the others got v_nom unchanged).
     n_qp : int
-        QPs solved (one per modified follower, one more for a fallback or an escape).
+        QPs solved: one per modified follower, one more for a fallback, two more for
+        a trap test that tries the vertical escape.
     n_infeasible : int
         Followers whose QP was infeasible and got the fallback command.
     deadlock : (N,) bool ndarray
@@ -387,9 +389,9 @@ class SafetyFilter:
             else:
                 lam = info["lam"][lo:hi]
                 if escape and np.count_nonzero(lam) >= 2:
-                    x, lam, extra = self._escape(vn[i], v0, x, lam, A[i], bu[i], bl[i])
+                    x, lam, extra, used = self._escape(vn[i], v0, x, lam, A[i], bu[i], bl[i])
                     n_qp += extra
-                    deadlock[i] |= extra > 0
+                    deadlock[i] |= used
             out[i] = x
             n_active += int(np.count_nonzero(lam))
         self.report = SafetyReport(n_active, todo, n_qp, n_inf, deadlock, h)
@@ -399,16 +401,18 @@ class SafetyFilter:
         """Vertical escape from a trap of two or more active rows (the second deadlock rule).
 
         When the solution's velocity relative to v0 is below escape_stall of the nominal
-        one's (and that is above 0.5 m/s), add escape_bias vertically to the nominal
-        command and solve once more: up when the active rows' vehicles are on average
-        level or below (the sum of their normals' z components <= 0), down otherwise.
-        Returns the command, the active rows' multipliers and the extra QPs (0 or 1).
+        one's (and that is above 0.5 m/s), the nominal command, which drives the follower
+        into the trap, is dropped: the QP is solved on v0 + (0, 0, +escape_bias) and on
+        v0 + (0, 0, -escape_bias), and the answer that moves faster relative to v0 is
+        taken (up on a tie), if it moves faster than the first solution.
+        Returns the command, its active rows' multipliers, the extra QPs (0 or 2) and
+        whether the escape was taken.
         """
         w = vn - v0
         ww = w @ w
         dx = x - v0
         if not (ww > 0.25 and dx @ dx < self.escape_stall**2 * ww):
-            return x, lam, 0
+            return x, lam, 0, False
         best = None
         for sign in (1.0, -1.0):
             v2 = v0.copy()
@@ -419,8 +423,8 @@ class SafetyFilter:
                 if best is None or d2 @ d2 > best[0] * (1.0 + 1e-9):
                     best = (d2 @ d2, x2, info["lam"][3 : 3 + lam.size])
         if best is None or best[0] <= dx @ dx:
-            return x, lam, 2
-        return best[1], best[2], 2
+            return x, lam, 2, False
+        return best[1], best[2], 2, True
 
     def _fallback(self, vn, A, bu, bl):
         """Infeasible QP: keep the speed set, soften the barrier rows by one common slack
