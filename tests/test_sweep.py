@@ -69,11 +69,7 @@ def test_same_file_same_runs_any_worker_count(reference, tmp_path):
     out = tmp_path / "two"
     assert sw.run_sweep(TINY, out=out, workers=2, samples=SAMPLES, stream=io.StringIO()) == 0
     assert _without_wall(out / "runs.csv") == _without_wall(reference / "runs.csv")
-    a = json.loads((out / "sweep.json").read_text())
-    b = json.loads((reference / "sweep.json").read_text())
-    for g in (*a["groups"], *b["groups"]):
-        g["worst"].pop("folder")
-    assert a["groups"] == b["groups"]
+    assert _groups(out) == _groups(reference)
 
 
 def test_common_random_numbers(reference):
@@ -98,11 +94,15 @@ def _wait_for_rows(path: Path, proc: subprocess.Popen, n: int, timeout: float = 
         time.sleep(0.02)
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as in a background job: the command must undo it
+
+
 @pytest.mark.parametrize("how", ["kill", "interrupt"])
 def test_resume_after_stop(reference, tmp_path, how):
     out = tmp_path / how
     proc = _cli("sweep", str(TINY), "--out", str(out), "--workers", "1", "--samples", str(SAMPLES),
-                start_new_session=True)
+                start_new_session=True, preexec_fn=_ignore_sigint if how == "interrupt" else None)
     _wait_for_rows(out / "runs.csv", proc, 2)
     stopped = proc.poll() is None
     if stopped:
@@ -116,6 +116,14 @@ def test_resume_after_stop(reference, tmp_path, how):
     assert main(["sweep", str(TINY), "--out", str(out), "--workers", "1", "--samples", str(SAMPLES),
                  "--resume"]) == 0
     assert _without_wall(out / "runs.csv") == _without_wall(reference / "runs.csv")
+    assert _groups(out) == _groups(reference)
+
+
+def _groups(out: Path) -> list[dict]:
+    groups = json.loads((out / "sweep.json").read_text())["groups"]
+    for g in groups:
+        g["worst"].pop("folder")
+    return groups
 
 
 def test_refuses_results_without_force_or_resume(reference, capsys):
