@@ -753,7 +753,7 @@ def _fly_worst(out: Path, sweep: Sweep, group: Group, sample: int) -> dict:
         reason = f"error: {type(exc).__name__}: {exc}"
         write_json_atomic(folder / "summary.json", {"sweep": sweep.name, "sample": sample, "status": "failed",
                                                     "reason": " ".join(reason.split())})
-        return {"sample": sample, "folder": str(folder), "recording": None}
+        return {"sample": sample, "folder": str(folder.relative_to(out)), "recording": None}
     entry = run.summary()
     entry["recording"] = None
     if sc.plant == "mujoco":
@@ -769,7 +769,8 @@ def _fly_worst(out: Path, sweep: Sweep, group: Group, sample: int) -> dict:
                "scenario_sha256": sc.digest(), "plant": sc.plant, "duration": sc.duration, "seed": sc.seed,
                "follower_positions": sc.follower_positions, "status": entry.get("status", "ok"), "runs": [entry]}
     write_json_atomic(folder / "summary.json", summary)
-    return {"sample": sample, "folder": str(folder), "recording": entry["recording"]}
+    rec = None if entry["recording"] is None else str((folder / "trace.rrd").relative_to(out))
+    return {"sample": sample, "folder": str(folder.relative_to(out)), "recording": rec}
 
 
 def markdown_table(sweep: Sweep, stats: list[dict]) -> str:

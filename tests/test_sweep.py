@@ -60,7 +60,7 @@ def test_outputs(reference):
         f = g["settled_by_tp_fraction"]
         assert f["low"] <= f["value"] <= f["high"]
         assert set(g["settling_time"]) == {"p50", "p90", "p99", "max"}
-        assert (reference / "worst" / Path(g["worst"]["folder"]).name / "summary.json").is_file()
+        assert (reference / g["worst"]["folder"] / "summary.json").is_file()
     for name in ("settling.png", "start_vs_settling.png"):
         assert (reference / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -120,10 +120,7 @@ def test_resume_after_stop(reference, tmp_path, how):
 
 
 def _groups(out: Path) -> list[dict]:
-    groups = json.loads((out / "sweep.json").read_text())["groups"]
-    for g in groups:
-        g["worst"].pop("folder")
-    return groups
+    return json.loads((out / "sweep.json").read_text())["groups"]
 
 
 def test_refuses_results_without_force_or_resume(reference, capsys):
@@ -213,7 +210,7 @@ def test_mujoco_sweep(tmp_path):
     assert all(r["status"] == "ok" and float(r["min_separation"]) > 0 and r["feasible"] in ("true", "false")
                for r in rows), rows
     worst = json.loads((out / "sweep.json").read_text())["groups"][0]["worst"]
-    assert Path(worst["recording"]).is_file()
+    assert (out / worst["recording"]).is_file()
 
 
 def test_ray_backend_equals_local(reference, tmp_path):
