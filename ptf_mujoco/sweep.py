@@ -188,7 +188,8 @@ def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
     if not base_path.is_file():
         raise top.err("base", f"'{base_name}' not found", "a scenario file, relative to the sweep file")
     base = load_scenario(base_path)
-    n_samples = top.int("samples", lo=1, hi=1_000_000) if samples is None else samples
+    n_samples = top.int("samples", 1 if samples is not None else None, lo=1, hi=1_000_000)
+    n_samples = n_samples if samples is None else samples  # --samples replaces it (after checking it)
     seed = top.int("seed", 0, lo=0)
     duration = top.float("duration", required=False, lo=0.0, lo_open=True)
 
@@ -207,7 +208,7 @@ def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
             raise st.err("altitude", f"[{alt[0]:g}, {alt[1]:g}] is not an interval", "[low, high] with low <= high [m]")
         vertical = (float(alt[0]), float(alt[1]))
     else:
-        half = st.float("altitude", lo=0.0)
+        half = st.float("altitude", 0.0, lo=0.0)
         vertical = (-half, half)
 
     leader = np.asarray(base.leader_position, dtype=float)
@@ -855,9 +856,9 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
         bar.set_postfix(failed=failures, refresh=False)
 
     try:
-        if backend == "ray":
+        if tasks and backend == "ray":
             _run_ray(plan, tasks, workers, address, emit)
-        else:
+        elif tasks:
             _run_local(plan, tasks, workers, emit)
     except KeyboardInterrupt:
         fh.close()
