@@ -225,3 +225,30 @@ def test_a_formation_flight_without_contact_runs_as_with_vehicle_contacts_switch
     for name in ("follower_pos", "leader_pos", "u", "follower_vel"):
         np.testing.assert_array_equal(getattr(on.result, name), getattr(off.result, name), err_msg=name)
     np.testing.assert_array_equal(on.result.extras["rotor_thrust"], off.result.extras["rotor_thrust"])
+
+
+def test_the_shipped_hexagon_case1_is_stopped_by_a_contact_exactly_when_its_hulls_touch():
+    # hexagon_case1 as shipped, first 2 s, flown with and without vehicle contacts. Where
+    # the hulls never touch, the two runs are identical and ok. Where they do (the start
+    # positions are 0.87 m apart and followers cross paths), the run with contacts
+    # stops with a collision and is identical to the other up to it.
+    sc = dataclasses.replace(load_scenario(SCENARIOS / "hexagon_case1.toml"), duration=2.0)
+    (on, rep_on), (off, rep_off) = [_fly(sc, contacts) for contacts in (True, False)]
+    assert off.ok, off.extra.get("reason")
+    if rep_off["min_hull_separation"] > 0.0:
+        assert on.ok, on.extra.get("reason")
+        assert rep_on == rep_off
+        np.testing.assert_array_equal(on.result.follower_pos, off.result.follower_pos)
+        np.testing.assert_array_equal(on.result.u, off.result.u)
+    else:
+        assert on.extra["status"] == "failed" and on.extra["reason"].startswith("collision: ")
+        k = len(on.result.t) - 2  # the last sample before the interval of the contact
+        np.testing.assert_array_equal(on.result.follower_pos[:k], off.result.follower_pos[:k])
+
+
+def _fly(sc, contacts: bool):
+    plant = MujocoPlant(sc)
+    if not contacts:
+        _without_vehicle_contacts(plant)
+    run = run_controller(sc, sc.controllers[0], plant)
+    return run, plant.separation_report()
