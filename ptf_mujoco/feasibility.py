@@ -109,7 +109,8 @@ def predict_settling(
     settle_tol: float,
     horizon: float,
     dt: float,
-    substeps: int = 2,
+    substeps: int = 1,
+    lag_scale: float = 1.0,
 ) -> float:
     """Settling time of a realised law on an envelope-limited model of the vehicles [s].
 
@@ -136,7 +137,7 @@ def predict_settling(
     kp = np.asarray(inner.vel_kp, dtype=float)
     ki = np.asarray(inner.vel_ki, dtype=float)
     h = dt / substeps
-    att = -np.expm1(-min(inner.loops["roll"].bandwidth, inner.loops["pitch"].bandwidth) * h)
+    att = -np.expm1(-min(inner.loops["roll"].bandwidth, inner.loops["pitch"].bandwidth) * h / lag_scale)
     law = flown.law
     flown.reset(p - offsets)
     sq = np.empty(n_steps + 1)  # max_i |xi_i|^2; the square root is taken once at the end

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -76,7 +76,8 @@ class Flown:
     flown: dict  # gains and conditions that actually hold (for the summary)
     feedforward: str = "none"  # direct realisation only
     tracker: ReferenceTracking | None = None
-    extra_info: dict = field(default_factory=dict)
+    safety: object | None = None  # a controllers.safety.SafetyFilter, or None
+    offsets: np.ndarray | None = None  # (N, n) formation offsets, for the filter's positions
 
     @property
     def alpha(self) -> float | None:
@@ -110,12 +111,15 @@ class Flown:
         ``law`` is the law on the graph in force at t (links may drop out).
         """
         if self.tracker is not None:
-            return self.tracker(t, dt, p_bar, p0, law=law)
-        u = law(t, p_bar, p0)
-        if self.feedforward == "neighbour_velocity":
-            u = u + neighbour_velocity_feedforward(law.topology, v, v0)
-        elif self.feedforward == "leader_state":
-            u = u + v0
+            u = self.tracker(t, dt, p_bar, p0, law=law)
+        else:
+            u = law(t, p_bar, p0)
+            if self.feedforward == "neighbour_velocity":
+                u = u + neighbour_velocity_feedforward(law.topology, v, v0)
+            elif self.feedforward == "leader_state":
+                u = u + v0
+        if self.safety is not None:
+            u = self.safety(np.vstack([p0, p_bar + self.offsets]), u, v0)
         return u
 
 
@@ -132,11 +136,44 @@ def _kernel_for(law):
 
 def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
                 inner_bandwidth: float | None = None, accel_max: float | None = None) -> Flown:
-    """The law of a spec and its realisation.
+    """The law of a spec and its realisation, with the safety filter where asked for.
 
     ``inner_bandwidth`` [rad/s] is the velocity loop's -3 dB bandwidth and ``accel_max``
     [m/s^2] the largest horizontal acceleration the tilt limit allows (vehicles only).
     """
+    flown = _law_and_realisation(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
+    if spec.safety == "cbf":
+        flown.safety, flown.flown["safety"] = _safety_filter(spec, scenario, inner_bandwidth)
+        flown.offsets = scenario.offsets
+    else:
+        flown.flown["safety"] = {"mode": "none"}
+    return flown
+
+
+def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: float | None):
+    """The CBF filter of a spec, sized from the inner loop (controllers.safety's rules)."""
+    from controllers.safety import SafetyFilter, recommended_distance, recommended_kappa
+
+    if scenario.dimension != 3:
+        from .errors import ScenarioError
+
+        raise ScenarioError(scenario.path, "controllers", "safety = 'cbf' needs dimension = 3")
+    bw = inner_bandwidth if inner_bandwidth is not None else 1.0 / scenario.dt
+    leader_speed = float(np.max(np.linalg.norm(
+        scenario.leader_velocity(np.linspace(0.0, scenario.duration, 2001)), axis=1)))
+    dist = spec.safety_distance if spec.safety_distance is not None else recommended_distance(
+        bw, leader_speed=leader_speed)
+    kappa = spec.safety_kappa if spec.safety_kappa is not None else recommended_kappa(bw)
+    kw = {}
+    if scenario.mujoco is not None:
+        kw = dict(speed_max=scenario.mujoco.speed_max, vspeed_max=scenario.mujoco.vspeed_max)
+    filt = SafetyFilter(dist, kappa=kappa, vertical_scale=spec.safety_vertical_scale, **kw)
+    return filt, {"mode": "cbf", "distance": float(dist), "kappa": float(kappa),
+                  "vertical_scale": filt.vertical_scale, "sensing_range": filt.sensing_range}
+
+
+def _law_and_realisation(spec: ControllerSpec, scenario: Scenario, *, dt: float,
+                         inner_bandwidth: float | None, accel_max: float | None) -> Flown:
     topo = scenario.topology
     if spec.kind == "fixed_time":
         return Flown(spec.kind, FixedTimeLaw(topo, **spec.params), None, "direct", dict(spec.params))

@@ -24,6 +24,10 @@ from .scenario import ControllerSpec, Scenario
 #: error against the simulated settling time is within this margin over the envelope
 #: sweep (README, "Prescribed time on the vehicles").
 FEASIBILITY_MARGIN = 0.2
+#: The slow bracket of the preview: the attitude loop's lag times this factor. A
+#: first-order lag at the loop's -3 dB bandwidth leaves out the phase of the rotor lag
+#: and the sample hold; the verdict must hold for the slower reduction too.
+SLOW_LAG = 2.0
 
 
 @dataclass
@@ -143,8 +147,10 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: floa
       inner velocity loop as a first-order lag).
 
     ``feasible`` is true iff reach_time <= T_p and (1 + FEASIBILITY_MARGIN) times the
-    predicted settling is <= T_p. ``min_feasible_tp`` is the smallest T_p for which the
-    verdict would say feasible from this start (inf when the preview never settles).
+    larger of ``predicted_settling`` and ``predicted_settling_slow`` (the preview with
+    the attitude lag times SLOW_LAG) is <= T_p. ``min_feasible_tp`` is the smallest T_p
+    for which the verdict would say feasible from this start (inf when the preview
+    never settles).
     """
     from .feasibility import check_feasibility, predict_settling
 
@@ -161,32 +167,35 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: floa
         offsets=scenario.offsets, leader_path=path, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
         accel_max=accel, horizon=horizon,
     )
-    def preview(t_p: float | None) -> float:
+    def preview(t_p: float | None, lag_scale: float = 1.0) -> float:
         return predict_settling(
             _flown_for(scenario, spec, plant, tp=t_p), offsets=scenario.offsets,
             follower_positions=scenario.follower_positions, leader_path=path,
             leader_velocity=scenario.leader_velocity, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
             accel_max=accel, inner=plant.design, settle_tol=scenario.settle_tol, horizon=horizon, dt=mj.outer_dt,
+            lag_scale=lag_scale,
         )
 
-    predicted = preview(tp)
+    def bound(t_p: float | None) -> tuple[float, float]:
+        """The nominal preview and the worse of it and the slow bracket."""
+        nominal = preview(t_p)
+        return nominal, max(nominal, preview(t_p, SLOW_LAG))
+
+    predicted, worst = bound(tp)
     factor = 1.0 + FEASIBILITY_MARGIN
-    min_tp = max(reach.min_tp, factor * predicted)
+    min_tp = max(reach.min_tp, factor * worst)
     if spec.kind == "ptf" and tp is not None and math.isfinite(min_tp) and min_tp > tp:
         # the ptf gains depend on T_p: confirm the candidate with its own preview (a
         # T_p above the requested one only makes the gains smaller, so this is only
         # needed where the requested T_p is infeasible)
-        for _ in range(3):
-            again = max(reach.min_tp, factor * preview(min_tp))
-            if again <= min_tp * (1 + 1e-9):
-                break
-            min_tp = again
+        min_tp = max(min_tp, factor * bound(min_tp)[1])
     d = reach.to_dict()
     d["reach_time"] = d.pop("min_tp")
     d["predicted_settling"] = predicted
+    d["predicted_settling_slow"] = worst
     d["margin"] = FEASIBILITY_MARGIN
     d["min_feasible_tp"] = float(min_tp)
-    d["feasible"] = bool(tp is not None and reach.min_tp <= tp and factor * predicted <= tp)
+    d["feasible"] = bool(tp is not None and reach.min_tp <= tp and factor * worst <= tp)
     return d
 
 
@@ -236,6 +245,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
     offsets = scenario.offsets
     energy = 0.0
     failure = None
+    collision = None
     j = 0
 
     def store(index: int, values: dict) -> None:
@@ -283,6 +293,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
                 plant.step(u, acc_ff)
         except SimulationError as exc:
             failure = str(exc)
+            collision = getattr(exc, "vehicles", None) and {"vehicles": list(exc.vehicles), "t": exc.t}
         if interval_extras is not None and (sampled or failure is not None):
             store(j - 1, interval_extras())  # what happened over the interval that starts at sample j - 1
         if failure is not None:
@@ -305,12 +316,15 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
     extra: dict = {"status": "ok" if failure is None else "failed", "t_end": float(t_s[j - 1])}
     if failure is not None:
         extra["reason"] = failure
+        if collision:
+            extra["collision"] = collision
     if scenario.faults.any:
         extra["faults"] = laws.report()
     if scenario.plant == "mujoco":
         extra["feasibility"] = verdict
         extra["feasible"] = verdict["feasible"]
-        extra["min_separation"] = min_separation(result)
+        extra["min_separation"] = min_separation(result)  # between centres, at the samples
+        extra.update(plant.separation_report())  # between hulls (MuJoCo geometry), every interval
         extra["saturation_fraction"] = float(plant.saturated_steps.sum() / max(1, plant.inner_steps * N))
         extra["mujoco_warnings"] = plant.warnings()
     return ControllerRun(spec, result, metrics, design, flown, extra)

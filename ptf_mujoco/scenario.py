@@ -8,6 +8,7 @@ closest valid name suggested.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import re
@@ -93,6 +94,10 @@ class ControllerSpec:
     reference_band: float | None = None  # reference lag behind a leader at u0_max [m]; None: settle_tol / 10
     track_gain: float | None = None  # tracking slope [1/s]; None: inner bandwidth / separation
     brake_fraction: float = 0.5  # share of g tan(tilt_max) the tracking law plans to brake with
+    safety: str = "none"  # "cbf": collision-avoidance filter on the commands (controllers.safety), or "none"
+    safety_distance: float | None = None  # CBF centre distance [m]; None: recommended from the inner loop
+    safety_kappa: float | None = None  # CBF rate [1/s]; None: recommended from the inner loop
+    safety_vertical_scale: float = 2.0  # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically
 
 
 @dataclass(frozen=True)
@@ -343,13 +348,14 @@ _TOP_KEYS = ("name", "description", "plant", "dimension", "duration", "dt", "sam
              "settle_tol", "seed", "graph", "bounds", "leader", "disturbance", "formation",
              "followers", "controllers", "model", "rates", "vehicle", "force_disturbance", "wind",
              "safety", "inner_loop", "faults")
+_SAFETY_KEYS = ("safety", "safety_distance", "safety_kappa", "safety_vertical_scale")
 _CONTROLLER_KEYS = {
     "ptf": ("kind", "label", "tp", "alpha", "gamma", "alpha_root", "sign", "boundary_layer",
             "c", "feedforward", "separation", "realisation", "reference_fraction", "reference_band",
-            "track_gain", "brake_fraction"),
-    "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1"),
-    "tv_prescribed": ("kind", "label", "eta", "t_pre"),
-    "linear": ("kind", "label", "k"),
+            "track_gain", "brake_fraction") + _SAFETY_KEYS,
+    "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1") + _SAFETY_KEYS,
+    "tv_prescribed": ("kind", "label", "eta", "t_pre") + _SAFETY_KEYS,
+    "linear": ("kind", "label", "k") + _SAFETY_KEYS,
 }
 
 
@@ -510,7 +516,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", overrides: dict | No
     if plant == "mujoco":  # two vehicles cannot start in one place
         _check_distinct(fol, "positions", follower_positions, "distinct start positions", "start at one point")
 
-    controllers = _controllers(top, file, overrides or {})
+    controllers = _controllers(top, file, overrides or {}, plant)
     _check_designs(file, controllers, topology, d_max, u0_max)
     faults = _faults(top, topology, plant, duration)
     if plant == "mujoco":
@@ -673,7 +679,7 @@ def _check_distinct(tab: _Table, key: str, pts: np.ndarray, valid: str = "distin
         raise tab.err(key, f"followers {min(i, j) + 1} and {max(i, j) + 1} {what}", valid)
 
 
-def _controllers(top: _Table, file: str, overrides: dict) -> tuple[ControllerSpec, ...]:
+def _controllers(top: _Table, file: str, overrides: dict, plant: str) -> tuple[ControllerSpec, ...]:
     raw = top.data.get("controllers")
     if raw is None:
         raise top.err("controllers", "missing: give at least one [[controllers]] table")
@@ -707,6 +713,18 @@ def _controllers(top: _Table, file: str, overrides: dict) -> tuple[ControllerSpe
             specs.append(ControllerSpec(kind, label, tp=p["t_pre"], params=p))
         else:
             specs.append(ControllerSpec(kind, label, params={"k": tab.float("k", 2.0, lo=0.0, lo_open=True)}))
+    for idx, entry in enumerate(raw):  # the safety filter: an option of every kind
+        tab = _Table(file, f"controllers[{idx}]", entry, tuple(entry))
+        mode = tab.str("safety", "cbf" if plant == "mujoco" else "none", choices=("cbf", "none"))
+        dist = tab.float("safety_distance", required=False, lo=0.0, lo_open=True)
+        kappa = tab.float("safety_kappa", required=False, lo=0.0, lo_open=True)
+        vscale = tab.float("safety_vertical_scale", 2.0, lo=0.0, lo_open=True, hi=10.0)
+        if mode == "none":
+            for key in ("safety_distance", "safety_kappa", "safety_vertical_scale"):
+                if tab.has(key):
+                    raise tab.err(key, "is an option of safety = 'cbf'")
+        specs[idx] = dataclasses.replace(specs[idx], safety=mode, safety_distance=dist, safety_kappa=kappa,
+                                         safety_vertical_scale=vscale)
     labels = [s.label for s in specs]
     dup = {x for x in labels if labels.count(x) > 1}
     if dup:
