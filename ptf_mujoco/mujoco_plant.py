@@ -475,22 +475,27 @@ class MujocoPlant:
             if g < self._sep_bound[0]:  # (NaN compares false: a diverged state is skipped)
                 self._sep_bound = (g, p, self.t)
             return
-        m, d = self.model, self.data
+        m, d, geom_distance = self.model, self.data, mujoco.mj_geomDistance
         mujoco.mj_kinematics(m, d)  # geom poses of the current state (no effect on the run)
-        close = np.flatnonzero(gap < self.HULL_MARGIN)
+        close = gap < self.HULL_MARGIN
         best = self._sep_exact
-        for q in close:
-            q = int(q)
-            reach = float(gap[q]) + 2.0 * float(self._pair_rsum[q])  # above any hull distance
-            dist = min(mujoco.mj_geomDistance(m, d, a, b, reach, None) for a, b in self._pair_geoms[q])
+        reach = gap + 2.0 * self._pair_rsum  # above any hull distance of the pair
+        for q in np.flatnonzero(close).tolist():
+            r = float(reach[q])
+            pairs = self._pair_geoms[q]
+            if len(pairs) == 1:
+                dist = geom_distance(m, d, pairs[0][0], pairs[0][1], r, None)
+            else:
+                dist = min(geom_distance(m, d, a, b, r, None) for a, b in pairs)
             if dist < best[0]:
                 best = (dist, q, self.t)
         self._sep_exact = best
-        gap[close] = np.inf
-        p = int(gap.argmin())
-        g = float(gap[p])
-        if g < self._sep_bound[0]:
-            self._sep_bound = (g, p, self.t)
+        if not close.all():
+            gap[close] = np.inf
+            p = int(gap.argmin())
+            g = float(gap[p])
+            if g < self._sep_bound[0]:
+                self._sep_bound = (g, p, self.t)
 
     def separation_report(self) -> dict:
         """The smallest distance between two vehicles' hulls since :meth:`reset`.
