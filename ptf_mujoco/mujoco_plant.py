@@ -465,6 +465,8 @@ class MujocoPlant:
         (``mj_geomDistance`` on current kinematics) only for pairs whose bounding spheres
         are within :attr:`HULL_MARGIN`.
         """
+        if not self._pair_i.size:  # a lone vehicle
+            return
         pos = self.positions
         diff = pos[self._pair_i] - pos[self._pair_j]
         gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
@@ -512,13 +514,14 @@ class MujocoPlant:
             than every lower bound, otherwise the smallest lower bound;
             ``min_hull_separation_exact`` (bool): which of the two it is;
             ``min_hull_pair`` ([name, name], swarm order) and ``min_hull_time`` [s]:
-            where and when. Before any finite sample: ``inf``, ``[]`` and ``None``.
+            where and when. Without any finite sample (a lone vehicle, or a state not
+            finite from the start): ``None``, ``False``, ``[]`` and ``None``.
         """
         exact, bound = self._sep_exact, self._sep_bound
         is_exact = exact[1] >= 0 and exact[0] <= bound[0]
         dist, pair, t = exact if is_exact else bound
         if pair < 0:
-            return {"min_hull_separation": float("inf"), "min_hull_separation_exact": False,
+            return {"min_hull_separation": None, "min_hull_separation_exact": False,
                     "min_hull_pair": [], "min_hull_time": None}
         names = self.index.names
         return {
