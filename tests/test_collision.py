@@ -169,7 +169,7 @@ def test_separation_report_gives_the_exact_hull_distance_of_two_level_vehicles(g
 
 
 def test_separation_report_is_a_lower_bound_when_no_pair_comes_within_the_prefilter():
-    sc = _still()  # at the slots: neighbours 1.58 m apart (1.5 m across, 0.5 m up and down)
+    sc = _still()  # at the slots: leader and followers 1.52 m apart (1.5 m across, 0.25 m in height)
     pos = sc.follower_positions
     centres = np.vstack([sc.leader_position, pos])
     plant = MujocoPlant(sc)
@@ -181,8 +181,7 @@ def test_separation_report_is_a_lower_bound_when_no_pair_comes_within_the_prefil
     assert rep["min_hull_separation_exact"] is False
     assert rep["min_hull_separation"] == pytest.approx(dist.min() - 2 * rb, abs=1e-12)
     assert rep["min_hull_separation"] >= plant.HULL_MARGIN
-    # a lower bound: the exact distance of that pair is larger (0.90 against 0.86 m for
-    # neighbours 1.5 m apart across and 0.5 m in height)
+    # a lower bound: the exact distance of that pair is larger (0.812 against 0.804 m)
     a, b = (plant.model.geom(f"{n}_hull").id for n in rep["min_hull_pair"])
     exact = mujoco.mj_geomDistance(plant.model, plant.data, a, b, 10.0, None)
     assert rep["min_hull_separation"] < exact
