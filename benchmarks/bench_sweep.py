@@ -11,8 +11,8 @@ Three measurements, all within this one run of the script (the ratios are what c
    D2 = 20 s, D1 = max(T_p + 1, 5) s (at or above T_p, where the feasibility preview's
    horizon grows with D too). The loop time of a 20-s run is T(20) - F. The parts of F
    (scenario, plant, a run of one law period) are timed directly as well.
-2. Worker scaling: the same runs of scenarios/sweeps/hexagon_envelope.toml (8 s each)
-   flown by one worker (in this process, as ``--workers 1`` does) and by a pool of N
+2. Worker scaling: runs of scenarios/sweeps/hexagon_envelope.toml (8 s each, from a
+   start that flies them in full, on each of its graphs) flown by one worker (in this process, as ``--workers 1`` does) and by a pool of N
    spawned workers. Both end to end (including the workers' start: imports, model,
    inner-loop design, the compiled kernel's cache) and in steady state (from the
    N-th finished run to the last, so each worker's first run, which pays its start, is left out).
@@ -34,15 +34,32 @@ sys.path.insert(0, str(ROOT))
 from ptf_mujoco import sweep as sw  # noqa: E402
 
 
-def per_run_times(plan, group, duration: float, repeats: int) -> dict:
-    """Median times [s] of the parts of one worker run of ``duration`` simulated seconds."""
+def full_length_sample(plan, group, duration: float, tries: int = 20) -> int:
+    """The first start whose run flies the whole ``duration`` (a failed run stops early)."""
+    from dataclasses import replace
+
+    from ptf_mujoco.runner import make_plant, run_controller
+
+    plan = replace(plan, duration=duration)
+    for k in range(min(tries, plan.samples)):
+        sc = plan.scenario(k, group)
+        spec = next(x for x in sc.controllers if x.label == group.controller)
+        s = run_controller(sc, spec, make_plant(sc)).summary()
+        if s.get("status", "ok") == "ok":
+            return k
+        print(f"   (start {k} fails: {s.get('reason')})")
+    print(f"   note: none of the first {tries} starts flies {duration:g} s without failing; timing start 0")
+    return 0
+
+
+def per_run_times(plan, group, duration: float, repeats: int, k: int = 0) -> dict:
+    """Median times [s] of the parts of one worker run of ``duration`` simulated seconds from start k."""
     from dataclasses import replace
 
     from ptf_mujoco.runner import make_plant, run_controller
 
     plan = replace(plan, duration=duration)
     parts = {"scenario": [], "plant": [], "run": [], "row": [], "total": []}
-    k = 0  # one start throughout: a run that fails early would be shorter
     for _ in range(repeats):
         t0 = time.perf_counter()
         sc = plan.scenario(k, group)
@@ -89,7 +106,7 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of the scaling test")
     args = ap.parse_args()
 
-    sweep = sw.load_sweep(ROOT / "scenarios" / "sweeps" / "hexagon_envelope.toml", samples=max(args.samples, 3))
+    sweep = sw.load_sweep(ROOT / "scenarios" / "sweeps" / "hexagon_envelope.toml", samples=20)
     plan = sweep.plan
     group = plan.groups[0]
     tp = group.tp or 0.0
@@ -101,9 +118,11 @@ def main() -> int:
 
     per_run_times(plan, group, 0.01, 1)  # this process's start: imports, design, kernel
     d1, d2 = max(tp + 1.0, 5.0), 20.0
-    tiny = per_run_times(plan, group, 0.01, args.repeats)
-    t1 = per_run_times(plan, group, d1, args.repeats)
-    t2 = per_run_times(plan, group, d2, args.repeats)
+    k = full_length_sample(plan, group, d2)
+    print(f"   timing start {k} (it flies {d2:g} s)")
+    tiny = per_run_times(plan, group, 0.01, args.repeats, k)
+    t1 = per_run_times(plan, group, d1, args.repeats, k)
+    t2 = per_run_times(plan, group, d2, args.repeats, k)
     slope = (t2["total"] - t1["total"]) / (d2 - d1)
     fixed = t1["total"] - slope * d1
     loop20 = t2["total"] - fixed
@@ -117,9 +136,11 @@ def main() -> int:
     print(f"   loop time of a 20-s run     {loop20:8.3f} s ({d2 / loop20:.1f}x real time in one process)")
     print(f"   F / loop time               {100 * fixed / loop20:8.2f} %   (target <= 5 %)")
 
-    tasks = plan.tasks()[: 4 * args.samples]
     dur = plan.duration
-    print(f"\n2. {len(tasks)} runs of {dur:g} s, {args.rounds} rounds alternating 1 and {args.workers} workers")
+    k8 = full_length_sample(plan, group, dur)
+    tasks = [(k8, g.index) for g in plan.groups] * args.samples  # all full-length runs
+    print(f"\n2. {len(tasks)} runs of {dur:g} s (start {k8} on each graph), "
+          f"{args.rounds} rounds alternating 1 and {args.workers} workers")
     ratios, ratios_e2e, rt, rt_e2e = [], [], [], []
     for rnd in range(args.rounds):
         load0 = os.getloadavg()[0]
