@@ -96,6 +96,10 @@ class ReferenceTracking:
         self.track_gain = float(track_gain)
         self.brake_accel = float(brake_accel)
         self.kernel = kernel
+        if kernel is not None:
+            from .reference_kernel import braking_gain_into
+
+            self._braking = braking_gain_into
         self.r = None
         self.substeps = 0
 
@@ -131,7 +135,11 @@ class ReferenceTracking:
 
     def __call__(self, t: float, dt: float, p_bar: np.ndarray, p0: np.ndarray, law=None) -> np.ndarray:
         """Velocity commands (N, n) [m/s] for the interval [t, t + dt] from measured p_bar and p0."""
-        correction = braking_gain(self.r - p_bar, self.track_gain, self.brake_accel)
+        if self.kernel is not None:
+            correction = np.empty_like(p_bar)
+            self._braking(self.r - p_bar, self.track_gain, self.brake_accel, correction)
+        else:
+            correction = braking_gain(self.r - p_bar, self.track_gain, self.brake_accel)
         return self.advance(t, dt, p0, law) + correction
 
     def reference_error(self, p0: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ def advance_ptf_tanh(H, b, r, p0, c, alpha, phi, h_max, dt):  # pragma: no cover
         if H[i, i] > dmax:
             dmax = H[i, i]
     delta = np.empty((n_f, n))
+    power = np.empty((n_f, n))
     s = 0.0
     count = 0
     while s < dt * (1.0 - 1e-12):
@@ -36,7 +37,9 @@ def advance_ptf_tanh(H, b, r, p0, c, alpha, phi, h_max, dt):  # pragma: no cover
                     acc += H[i, j] * r[j, a]
                 d = acc - b[i] * p0[a]
                 delta[i, a] = d
-                sl = c * (1.0 / phi + alpha * abs(d) ** (alpha - 1.0))
+                pw = abs(d) ** (alpha - 1.0)
+                power[i, a] = pw * abs(d)
+                sl = c * (1.0 / phi + alpha * pw)
                 if sl > steep:
                     steep = sl
         steep *= dmax
@@ -49,7 +52,24 @@ def advance_ptf_tanh(H, b, r, p0, c, alpha, phi, h_max, dt):  # pragma: no cover
             for a in range(n):
                 d = delta[i, a]
                 sg = 1.0 if d > 0 else (-1.0 if d < 0 else 0.0)
-                r[i, a] += h * (-c * (math.tanh(d / phi) + abs(d) ** alpha * sg))
+                r[i, a] += h * (-c * (math.tanh(d / phi) + power[i, a] * sg))
         s += h
         count += 1
     return count
+
+
+@njit(cache=True)
+def braking_gain_into(e, k, a, out):  # pragma: no cover - compiled
+    """:func:`controllers.reference.braking_gain` of e (N, n), written into out."""
+    e_lin = a / (k * k)
+    for i in range(e.shape[0]):
+        s = 0.0
+        for j in range(e.shape[1]):
+            s += e[i, j] * e[i, j]
+        norm = math.sqrt(s)
+        if norm <= e_lin:
+            scale = k
+        else:
+            scale = math.sqrt(2.0 * a * max(norm - 0.5 * e_lin, 0.0)) / norm
+        for j in range(e.shape[1]):
+            out[i, j] = e[i, j] * scale

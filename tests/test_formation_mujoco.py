@@ -1,8 +1,9 @@
 """Formation flight in MuJoCo: the regression figures of the hexagon scenarios.
 
 Tolerances are the project's requirements on formation error after T_p (0.10 m for the
-paper's disturbance, 0.25 m in wind); the scenarios' T_p comes from their feasibility
-report (see README), and the tests pin that the report and the flight agree.
+paper's disturbance, 0.25 m in wind). The scenarios' T_p comes from the design (the
+verdict's smallest feasible T_p over the start envelope, README), not from these
+flights; the tests pin that the verdict and the flight agree.
 """
 
 import dataclasses
@@ -51,14 +52,25 @@ def test_hexagon_in_wind_holds_formation_within_25cm():
 
 
 def test_paper_gains_do_not_fly_on_the_vehicle():
-    # The published law (c = 222 m/s, exact sgn) saturates the vehicles all the time and
-    # never forms up: errors of metres after T_p, and the feasibility report says so.
+    # The published law (c = 222 m/s, exact sgn, no collision avoidance) saturates the
+    # vehicles from the first step; with contacts on, two of them collide within a second
+    # (before, without contacts, the swarm fell into a limit cycle with 14 m errors).
     sc, run = flown("hexagon_paper_gains")
     assert run.c == pytest.approx(222.442, rel=1e-4)
-    assert run.metrics.max_error_after_tp > 1.0
+    assert run.extra["status"] == "failed" and run.extra["reason"].startswith("collision: ")
+    assert run.extra["collision"]["t"] < 2.0 and len(run.extra["collision"]["vehicles"]) == 2
     assert run.extra["saturation_fraction"] > 0.5
     assert run.extra["feasible"] is False
-    assert run.extra["realisation"]["separation_ok"] is False
+    assert run.summary()["flown"]["separation_ok"] is False
+
+
+def test_direct_realisation_misses_five_seconds_and_the_verdict_says_so():
+    # eq. 13 as the velocity command with c = 1 m/s: T_p does not enter the law, the
+    # graph's slow mode (|lambda| = 0.218) sets the settling, far beyond 5 s
+    sc, run = flown("hexagon_direct")
+    f = run.extra["feasibility"]
+    assert f["feasible"] is False and f["min_feasible_tp"] > 5.0
+    assert run.metrics.settling_time > 5.0
 
 
 def test_case2_at_two_seconds_is_reported_infeasible():
@@ -68,22 +80,43 @@ def test_case2_at_two_seconds_is_reported_infeasible():
     assert run.extra["feasibility"]["reach_time"] > 2.0
 
 
-def test_vehicle_variant_respects_time_scale_separation():
+def test_tp_below_the_reach_time_is_reported_infeasible_before_the_flight():
+    from ptf_mujoco.runner import make_plant, run_controller
+
+    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", overrides={"tp": 1.0})
+    sc = dataclasses.replace(sc, duration=0.2)
+    plant = make_plant(sc)
+    seen = []
+    run_controller(sc, sc.controllers[0], plant, before_flight=lambda spec, v: seen.append((plant.t, v)))
+    t, verdict = seen[0]
+    assert t == 0.0  # nothing has flown yet
+    # follower 1 starts 4.7 m from its moving slot: 1.5 s at 6 m/s and 6.9 m/s^2 (README)
+    assert verdict["reach_time"] > 1.0 and verdict["feasible"] is False
+    assert verdict["min_feasible_tp"] >= verdict["reach_time"]
+
+
+def test_summary_keeps_the_papers_design_apart_from_what_flies():
     sc, run = flown("hexagon_case1")
-    r = run.extra["realisation"]
-    assert r["separation_ok"] is True
-    assert r["outer_gain"] <= r["inner_bandwidth"] / r["separation_required"] * (1 + 1e-9)
+    s = run.summary()
+    spec = sc.controllers[0]
+    # design: Algorithm 1 for the reference layer's own T_r, and no disturbance on references
+    assert s["design"]["tp"] == pytest.approx(spec.reference_fraction * spec.tp, rel=1e-12)
+    assert s["design"]["d_max"] == 0.0
+    ref = s["flown"]["reference"]
+    assert ref["theorem1"]["holds"] is True and ref["theorem1"]["phi"] > 0
+    assert s["flown"]["tracking"]["inner_bandwidth"] > 0
+    assert s["flown"]["safety"]["mode"] == "cbf"
 
 
-def test_followers_use_vehicle_extras_and_stay_apart():
+def test_followers_use_vehicle_extras_and_never_touch():
     sc, run = flown("hexagon_case1")
     ex = run.result.extras
     K = run.result.t.size
     assert ex["quat"].shape == (K, 7, 4) and ex["rotor_thrust"].shape == (K, 7, 4)
     # rotor thrusts within the model's ctrlrange [0, 13] N (with motor lag they are the actuator state)
     assert ex["rotor_thrust"].min() >= 0.0 and ex["rotor_thrust"].max() <= 13.0 + 1e-9
-    # no two vehicles closer than a rotor diameter plus a margin (0.3 m) at any sample
-    assert run.extra["min_separation"] > 0.3
+    # MuJoCo's distance between the collision hulls stayed positive over the whole run
+    assert run.extra["status"] == "ok" and run.extra["min_hull_separation"] > 0.0
 
 
 def test_same_seed_gives_an_identical_summary():

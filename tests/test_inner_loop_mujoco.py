@@ -145,9 +145,10 @@ def test_a_steady_side_force_is_rejected_and_the_vehicles_settle_where_the_model
     # Final-value theorem on the linear velocity loop: a step disturbance acceleration
     # d = F/m leaves the position displaced by d / ki (the integrator is the only state
     # that integrates velocity error). Tolerance 5 %: the 2.2 deg equilibrium tilt
-    # (cos error 0.07 %), fluid drag during the transient, and the rest of the transient
-    # still decaying at 6 s (slowest closed-loop pole ~ -2.4 rad/s: e^-14 negligible; the
-    # integrator's pole pair ~ -2.4 +- 1.8j likewise).
+    # (cos error 0.07 %) and the rest of the transient still decaying at 6 s (slowest
+    # closed-loop pole ~ -2.4 rad/s: e^-14 negligible; the integrator's pole pair
+    # ~ -2.4 +- 1.8j likewise). No drag acts in these bare-MuJoCo flights (density 0, no
+    # drag force added here).
     expected = force / params.mass / design.vel_ki
     shift = fl.pos[-1] - fl.pos[0]
     assert np.allclose(shift[:, :2], expected[:, :2], rtol=0.05, atol=2e-3)
@@ -173,9 +174,8 @@ def test_a_one_metre_per_second_step_in_x_rises_and_overshoots_as_python_control
         # prediction) and the small-angle error (cos 15 deg = 0.97 at the peak tilt)
         # are smaller.
         assert rise == pytest.approx(pred.rise_time, rel=0.05)
-        # Overshoot within 1 percentage point (a third of the predicted 3 %): same causes;
-        # fluid drag (~0.05 m/s^2 at 1 m/s) also trims the peak before the integrator
-        # takes it over.
+        # Overshoot within 1 percentage point (a third of the predicted 3 %): same causes
+        # (no drag acts in these bare-MuJoCo flights).
         assert overshoot == pytest.approx(pred.overshoot, abs=1.0)
         # Whole curve within 0.08 m/s of the prediction (8 % of the step), worst during
         # the saturated start.
