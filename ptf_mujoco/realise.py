@@ -12,13 +12,17 @@ Two realisations of a "ptf" controller (``realisation`` in the scenario):
   integrators with no disturbance); what is left to the vehicles is tracking, whose
   time the feasibility preview predicts.
 
-Every other kind (fixed_time, tv_prescribed, linear) flies directly.
+Every other built-in kind (fixed_time, tv_prescribed, linear) flies directly. A user
+law (kind "python") flies directly by default, or through the reference realisation
+when it has a ``slope(delta)`` method; it is wrapped in :class:`CheckedLaw`, so that a
+law breaking the protocol ends the run as failed with a message naming it.
 The same :class:`Flown` object serves the run loop and the feasibility preview, so the
 preview flies exactly the command the vehicles get.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from dataclasses import dataclass
@@ -30,7 +34,79 @@ from controllers.design import PTFDesign, design_ptf
 from controllers.ptf import PTFLaw, neighbour_velocity_feedforward
 from controllers.reference import ReferenceTracking
 
-from .scenario import ControllerSpec, Scenario
+from .errors import SimulationError
+from .scenario import ControllerSpec, Scenario, build_python_law
+
+
+class LawError(SimulationError):
+    """A user law broke the protocol: it raised, or returned the wrong shape or a non-finite value."""
+
+
+class CheckedLaw:
+    """A user law behind the protocol's checks: ``u = law(t, p_bar, p0)``, u of shape (N, n), finite.
+
+    The law gets copies of its inputs, so it cannot change the runner's arrays, and its
+    output is copied, so the runner cannot change the law's. A breach raises
+    :class:`LawError` with a one-line message naming the law's label. ``topology`` is the
+    wrapped law's; setting it (as a link-drop fault does on a copy) sets it on a shallow
+    copy of the wrapped law.
+    """
+
+    def __init__(self, law, label: str, n_followers: int, dimension: int):
+        self._law = law
+        self.label = label
+        self.shape = (n_followers, dimension)
+
+    @property
+    def topology(self):
+        return self._law.topology
+
+    @topology.setter
+    def topology(self, value) -> None:
+        law = copy.copy(self._law)
+        law.topology = value
+        self._law = law
+
+    @property
+    def wrapped(self):
+        """The user's law object."""
+        return self._law
+
+    def _checked(self, what: str, t: float | None, out, shape: tuple) -> np.ndarray:
+        at = "" if t is None else f" at t = {t:.6g} s"
+        try:
+            arr = np.array(out, dtype=float)
+        except (TypeError, ValueError):
+            raise LawError(f"law '{self.label}' {what} a {type(out).__name__} that is not an array of numbers"
+                           f"{at}") from None
+        if arr.shape != shape:
+            raise LawError(f"law '{self.label}' {what} shape {arr.shape}, expected {shape}{at}")
+        if not np.isfinite(arr).all():
+            row = int(np.flatnonzero(~np.isfinite(arr).reshape(shape[0], -1).all(axis=1))[0]) + 1
+            raise LawError(f"law '{self.label}' {what} a non-finite value for follower {row}{at}")
+        return arr
+
+    def __call__(self, t: float, p_bar: np.ndarray, p0: np.ndarray) -> np.ndarray:
+        try:
+            u = self._law(t, np.array(p_bar, dtype=float), np.array(p0, dtype=float))
+        except Exception as exc:
+            text = " ".join(str(exc).split())
+            raise LawError(f"law '{self.label}' raised {type(exc).__name__}"
+                           f"{': ' + text if text else ''} at t = {t:.6g} s") from None
+        return self._checked("returned", t, u, self.shape)
+
+    def slope(self, delta: np.ndarray) -> np.ndarray:
+        """The wrapped law's slope bound [1/s], checked like its output (and >= 0)."""
+        try:
+            s = self._law.slope(np.array(delta, dtype=float))
+        except Exception as exc:
+            text = " ".join(str(exc).split())
+            raise LawError(f"law '{self.label}': slope() raised {type(exc).__name__}"
+                           f"{': ' + text if text else ''}") from None
+        s = self._checked("slope() returned", None, s, np.shape(delta))
+        if (s < 0).any():
+            raise LawError(f"law '{self.label}': slope() returned a negative value")
+        return s
 
 
 def design_for(spec: ControllerSpec, scenario: Scenario, *, tp: float | None = None,
@@ -182,6 +258,8 @@ def _law_and_realisation(spec: ControllerSpec, scenario: Scenario, *, dt: float,
         return Flown(spec.kind, law, None, "direct", dict(spec.params))
     if spec.kind == "linear":
         return Flown(spec.kind, LinearConsensusLaw(topo, k=spec.params["k"]), None, "direct", dict(spec.params))
+    if spec.kind == "python":
+        return _python(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     if spec.realisation == "reference":
         return _reference(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     return _direct(spec, scenario, inner_bandwidth=inner_bandwidth)
@@ -246,3 +324,33 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
         "tracking": {"gain": float(track), "brake_accel": float(brake), "inner_bandwidth": inner_bandwidth},
     }
     return Flown("ptf", law, design, "reference", flown, tracker=tracker)
+
+
+def _python(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwidth: float | None,
+            accel_max: float | None) -> Flown:
+    """A user law: built from its factory (or a copy of the object given), behind :class:`CheckedLaw`."""
+    from pathlib import Path
+
+    topo = scenario.topology
+    if spec.law_object is not None:
+        try:  # every flight and preview gets its own copy: the caller's object keeps its state
+            user = copy.deepcopy(spec.law_object)
+        except Exception:
+            user = spec.law_object
+        source = f"{type(spec.law_object).__module__}.{type(spec.law_object).__qualname__}"
+    else:
+        user = build_python_law(spec, topo, search=Path(scenario.path).parent)
+        source = spec.law
+    law = CheckedLaw(user, spec.label, scenario.n_followers, scenario.dimension)
+    flown = {"realisation": spec.realisation, "law": source, "params": dict(spec.params)}
+    if spec.realisation == "direct":
+        return Flown("python", law, None, "direct", flown)
+    if inner_bandwidth is None:  # kinematic plant: tracking of a single integrator
+        track, brake = 1.0 / dt / 2.0, math.inf
+    else:
+        track = inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
+        brake = spec.brake_fraction * accel_max
+    tracker = ReferenceTracking(law, topo, h_max=dt, track_gain=track,
+                                brake_accel=brake if math.isfinite(brake) else 1e12)
+    flown["tracking"] = {"gain": float(track), "brake_accel": float(brake), "inner_bandwidth": inner_bandwidth}
+    return Flown("python", law, None, "reference", flown, tracker=tracker)

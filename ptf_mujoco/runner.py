@@ -15,7 +15,7 @@ from controllers.design import PTFDesign
 from .errors import SimulationError
 from .metrics import Metrics, compute_metrics, min_separation
 from .plants import KinematicPlant
-from .realise import Flown, build_flown, design_for  # noqa: F401  (design_for: the CLI's design command)
+from .realise import Flown, LawError, build_flown, design_for  # noqa: F401  (design_for: the CLI's design command)
 from .result import RunResult
 from .scenario import ControllerSpec, Scenario
 
@@ -219,7 +219,11 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
     tp = spec.tp if spec.tp is not None else scenario.tp
     verdict = None
     if scenario.plant == "mujoco":
-        verdict = feasibility_report(scenario, spec, plant, tp)
+        try:
+            verdict = feasibility_report(scenario, spec, plant, tp)
+        except LawError as exc:  # a user law that breaks in the preview: no verdict; the flight decides
+            verdict = {"feasible": False, "reach_time": None, "predicted_settling": None,
+                       "preview_error": str(exc)}
         if before_flight is not None:
             before_flight(spec, verdict)
     if hasattr(plant, "configure"):
@@ -274,11 +278,18 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
                                    plant.follower_velocity, plant.leader_velocity)
         if k == 0:
             flown.reset(pm - offsets)
-        u = flown.command(t, dt, law_t, pm - offsets, p0m, vm, v0m)
+        try:
+            u = flown.command(t, dt, law_t, pm - offsets, p0m, vm, v0m)
+        except LawError as exc:  # a user law broke the protocol: the run ends here, as failed
+            u, failure = np.full((N, n), np.nan), str(exc)
         acc_ff = plant.leader_reference(t)[2] if leader_acc else None  # (3,): the same for every follower
         sampled = k % stride == 0
-        if sampled:
+        if (sampled or failure is not None) and j < n_samples:
             take_sample(t, u)
+        if failure is not None:
+            if interval_extras is not None:
+                store(j - 1, interval_extras())  # no interval follows: what the last step did
+            break
         if k == n_steps:
             break
         if not np.isfinite(u).all():

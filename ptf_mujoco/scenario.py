@@ -30,7 +30,7 @@ from controllers.graph import Topology, TopologyError
 from .errors import ScenarioError
 
 PLANTS = ("kinematic", "mujoco")
-CONTROLLER_KINDS = ("ptf", "fixed_time", "tv_prescribed", "linear")
+CONTROLLER_KINDS = ("ptf", "fixed_time", "tv_prescribed", "linear", "python")
 
 
 # --------------------------------------------------------------------------- signals
@@ -98,6 +98,8 @@ class ControllerSpec:
     safety_distance: float | None = None  # CBF centre distance [m]; None: recommended from the inner loop
     safety_kappa: float | None = None  # CBF rate [1/s]; None: recommended from the inner loop
     safety_vertical_scale: float = 2.0  # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically
+    law: str | None = None  # "package.module:ClassOrFactory" of a user law (python); ``params`` are its keywords
+    law_object: object = field(default=None, compare=False, repr=False)  # a user law object itself (python)
 
 
 @dataclass(frozen=True)
@@ -356,6 +358,8 @@ _CONTROLLER_KEYS = {
     "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1") + _SAFETY_KEYS,
     "tv_prescribed": ("kind", "label", "eta", "t_pre") + _SAFETY_KEYS,
     "linear": ("kind", "label", "k") + _SAFETY_KEYS,
+    "python": ("kind", "label", "law", "params", "tp", "realisation", "separation", "track_gain",
+               "brake_fraction") + _SAFETY_KEYS,
 }
 
 
@@ -367,7 +371,8 @@ def load_scenario(path: str | Path, *, overrides: dict | None = None, seed: int 
     path : str or Path
         A TOML file.
     overrides : dict, optional
-        Values that replace those of every "ptf" controller: ``tp``, ``gamma``, ``alpha``.
+        Values that replace those of every "ptf" controller: ``tp``, ``gamma``, ``alpha``
+        (``tp`` also replaces that of every "python" controller).
     seed : int, optional
         Replaces the scenario's ``seed`` (all randomness of a run derives from it).
 
@@ -518,6 +523,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", overrides: dict | No
 
     controllers = _controllers(top, file, overrides or {}, plant)
     _check_designs(file, controllers, topology, d_max, u0_max)
+    _check_python_laws(file, controllers, topology)
     faults = _faults(top, topology, plant, duration)
     if plant == "mujoco":
         mj = _mujoco_spec(top, file, dt)
@@ -711,6 +717,8 @@ def _controllers(top: _Table, file: str, overrides: dict, plant: str) -> tuple[C
             p = {"eta": tab.float("eta", 8.0, lo=0.0, lo_open=True),
                  "t_pre": tab.float("t_pre", lo=0.0, lo_open=True)}
             specs.append(ControllerSpec(kind, label, tp=p["t_pre"], params=p))
+        elif kind == "python":
+            specs.append(_python_spec(tab, label, overrides))
         else:
             specs.append(ControllerSpec(kind, label, params={"k": tab.float("k", 2.0, lo=0.0, lo_open=True)}))
     for idx, entry in enumerate(raw):  # the safety filter: an option of every kind
@@ -791,3 +799,132 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
     return ControllerSpec("ptf", label, tp=tp, alpha=alpha, gamma=gamma, alpha_root=root,
                           sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=sep,
                           realisation=real, **extra)
+
+
+def _python_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
+    """A user law: ``law = "package.module:ClassOrFactory"`` with ``[controllers.params]``."""
+    law = tab.str("law", choices=None) if tab.has("law") else None
+    if law is None:
+        raise tab.err("law", "missing", "\"package.module:ClassOrFactory\"")
+    if not re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*", law):
+        raise tab.err("law", f"'{law}' is not an import path", "\"package.module:ClassOrFactory\"")
+    params = tab.data.get("params", {})
+    if not isinstance(params, dict):
+        raise tab.err("params", f"must be a table, got {type(params).__name__}", "[controllers.params]")
+    if "topology" in params:
+        raise tab.err("params.topology", "is reserved: the factory receives the scenario's graph as topology=")
+    data = dict(tab.data)
+    if "tp" in overrides:
+        data["tp"] = overrides["tp"]
+    tab = _Table(tab.file, tab.prefix, data, tuple(data))
+    tp = tab.float("tp", required=False, lo=0.0, lo_open=True)
+    real = tab.str("realisation", "direct", choices=("direct", "reference"))
+    extra = {}
+    if real == "reference":
+        extra.update(separation=tab.float("separation", 3.0, lo=0.0, lo_open=True),
+                     track_gain=tab.float("track_gain", required=False, lo=0.0, lo_open=True),
+                     brake_fraction=tab.float("brake_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0))
+    else:
+        for key in ("separation", "track_gain", "brake_fraction"):
+            if tab.has(key):
+                raise tab.err(key, "is an option of realisation = 'reference'")
+    return ControllerSpec("python", label, tp=tp, law=law, params=dict(params), realisation=real, **extra)
+
+
+def resolve_law(path: str, *, search: str | Path | None = None):
+    """The object an import path ``"package.module:Attribute"`` names.
+
+    The module is imported as usual; when it is not found there, it is looked for in the
+    folder ``search`` too (a scenario's own folder, so that a law kept beside its scenario
+    file needs no install).
+
+    Raises
+    ------
+    ImportError, AttributeError
+        With a one-line message naming what is missing.
+    """
+    import importlib
+
+    module_name, _, attr = path.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if search is None or exc.name != module_name.split(".")[0]:
+            raise ImportError(f"no module named '{exc.name}'") from None
+        folder = str(Path(search).resolve())
+        sys.path.insert(0, folder)
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc2:
+            raise ImportError(f"no module named '{exc2.name}' (searched sys.path and {folder})") from None
+        finally:
+            if folder in sys.path:
+                sys.path.remove(folder)
+    obj = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise AttributeError(f"module '{module_name}' has no attribute '{attr}'")
+        obj = getattr(obj, part)
+    return obj
+
+
+def build_python_law(spec: ControllerSpec, topology: Topology, *, search: str | Path | None = None):
+    """The law object of a "python" controller: ``factory(topology=..., **params)``.
+
+    ``topology`` is passed when the factory takes it (a parameter named ``topology``, or
+    ``**kwargs``); a factory that does not must give its law a ``topology`` itself.
+    """
+    import inspect
+
+    factory = resolve_law(spec.law, search=search)
+    if not callable(factory):
+        raise TypeError(f"'{spec.law}' is not callable")
+    kwargs = dict(spec.params)
+    try:
+        sig = inspect.signature(factory)
+        takes = "topology" in sig.parameters or any(
+            p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
+    except (TypeError, ValueError):
+        takes = True
+    if takes:
+        kwargs["topology"] = topology
+    law = factory(**kwargs)
+    if not callable(law):
+        raise TypeError(f"{spec.law}(...) returned a {type(law).__name__}, which is not callable")
+    if not isinstance(getattr(law, "topology", None), Topology):
+        raise TypeError(f"{spec.law}(...) returned a law without a 'topology' attribute (a Topology)")
+    return law
+
+
+def _check_python_laws(file: str, specs, topology: Topology) -> None:
+    """Every "python" law must import, build from its params, and match the graph."""
+    for idx, spec in enumerate(specs):
+        if spec.kind != "python" or spec.law_object is not None:
+            continue
+        prefix = f"controllers[{idx}]"
+        try:
+            factory = resolve_law(spec.law, search=Path(file).parent)
+        except (ImportError, AttributeError) as exc:
+            raise ScenarioError(file, f"{prefix}.law", f"'{spec.law}': {exc}") from None
+        except Exception as exc:  # the module itself failed while importing
+            raise ScenarioError(file, f"{prefix}.law", f"importing '{spec.law}' raised "
+                                f"{type(exc).__name__}: {_one_line(exc)}") from None
+        if not callable(factory):
+            raise ScenarioError(file, f"{prefix}.law", f"'{spec.law}' is a {type(factory).__name__}, not a class "
+                                "or factory")
+        try:
+            law = build_python_law(spec, topology, search=Path(file).parent)
+        except Exception as exc:
+            raise ScenarioError(file, f"{prefix}.params", f"{spec.law}(...) failed: "
+                                f"{type(exc).__name__}: {_one_line(exc)}") from None
+        n = law.topology.n_followers
+        if n != topology.n_followers:
+            raise ScenarioError(file, f"{prefix}.law", f"the law's topology has {n} followers, the scenario's "
+                                f"graph {topology.n_followers}")
+        if spec.realisation == "reference" and not callable(getattr(law, "slope", None)):
+            raise ScenarioError(file, f"{prefix}.realisation", f"'reference' needs the law to have a method "
+                                "slope(delta) (a bound on |du_i/ddelta_i| [1/s])", "direct")
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
