@@ -75,17 +75,15 @@ import math
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from controllers.design import PTFDesign
+
 from .errors import ScenarioError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from controllers.design import PTFDesign
-
-    from .runner import ControllerRun
-    from .scenario import ControllerSpec, Scenario
+from .runner import ControllerRun
+from .scenario import ControllerSpec, Scenario
 
 __all__ = ["FlightResult", "design", "fly", "load_scenario", "sweep"]
 
@@ -109,7 +107,7 @@ def _scenario_path(path_or_name: str | Path) -> Path:
                         f"a TOML file, or one of {names}")
 
 
-def load_scenario(path_or_name: str | Path, **overrides: Any) -> "Scenario":
+def load_scenario(path_or_name: str | Path, **overrides: Any) -> Scenario:
     """Read and validate a scenario.
 
     Parameters
@@ -163,9 +161,7 @@ def load_scenario(path_or_name: str | Path, **overrides: Any) -> "Scenario":
     return scenario
 
 
-def _as_scenario(scenario: "Scenario | str | Path") -> "Scenario":
-    from .scenario import Scenario
-
+def _as_scenario(scenario: Scenario | str | Path) -> Scenario:
     return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
@@ -191,7 +187,7 @@ class FlightResult:
         The run's entry of summary.json (JSON-safe: inf and nan are None).
     """
 
-    def __init__(self, run: "ControllerRun", scenario: "Scenario", recording: str | None = None,
+    def __init__(self, run: ControllerRun, scenario: Scenario, recording: str | None = None,
                  recording_error: str | None = None):
         from .io import _clean
 
@@ -353,10 +349,8 @@ def _label_of(law: Any) -> str:
     return label or "law"
 
 
-def _spec_for(scenario: "Scenario", controller: Any, realisation: str | None) -> "ControllerSpec":
+def _spec_for(scenario: Scenario, controller: Any, realisation: str | None) -> ControllerSpec:
     from controllers.graph import Topology
-
-    from .scenario import ControllerSpec
 
     specs = scenario.controllers
     labels = ", ".join(repr(s.label) for s in specs)
@@ -405,7 +399,7 @@ def _spec_for(scenario: "Scenario", controller: Any, realisation: str | None) ->
                           safety="cbf" if scenario.plant == "mujoco" else "none")
 
 
-def fly(scenario: "Scenario | str | Path", controller: "str | int | Callable | None" = None, *,
+def fly(scenario: Scenario | str | Path, controller: str | int | Callable | None = None, *,
         record: str | Path | None = None, seed: int | None = None,
         realisation: str | None = None) -> FlightResult:
     """Fly one controller of a scenario and return its result.
@@ -475,8 +469,8 @@ def fly(scenario: "Scenario | str | Path", controller: "str | int | Callable | N
     return FlightResult(run, scenario, recording, error)
 
 
-def design(scenario: "Scenario | str | Path", *, tp: float | None = None, gamma: float | None = None,
-           alpha: float | None = None) -> "PTFDesign":
+def design(scenario: Scenario | str | Path, *, tp: float | None = None, gamma: float | None = None,
+           alpha: float | None = None) -> PTFDesign:
     """Algorithm 1 of the paper for the scenario's first "ptf" controller.
 
     Parameters
