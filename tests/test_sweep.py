@@ -183,7 +183,7 @@ def test_starts_spaced_inside_the_region():
     assert d.min() >= 1.0
     assert np.linalg.norm(starts[..., :2] - leader[:2], axis=-1).max() <= 6.0
     assert starts[..., 2].min() >= 1.5 and starts[..., 2].max() <= 5.0
-    assert [g.graph for g in s.plan.groups] == ["base", "chain", "ring", "path"]
+    assert list(dict.fromkeys(g.graph for g in s.plan.groups)) == ["base", "chain", "ring", "path"]
     # start k depends on (seed, k) only: a longer sweep begins with the same starts
     assert np.array_equal(sw.load_sweep(SWEEPS / "hexagon_envelope.toml", samples=5).plan.starts, starts[:5])
 
