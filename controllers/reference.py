@@ -79,13 +79,18 @@ class ReferenceTracking:
         k of the tracking law [1/s].
     brake_accel : float
         a of the tracking law [m/s^2].
+    leader_bandwidth : float or None
+        Bandwidth omega_f of the alpha-beta tracker that smooths the measured leader
+        position before it drives the references [rad/s]; None: the raw measurement.
+        The references follow p_0 at the stiffness of the tanh layer, so without it
+        position noise reaches their velocity, the feed-forward, divided by dt.
     kernel : callable, optional
         A compiled twin of :meth:`advance` for the PTF law with tanh
         (``reference_kernel.advance_ptf_tanh``); the numpy code here is the reference.
     """
 
     def __init__(self, law, topology: Topology, *, h_max: float, track_gain: float,
-                 brake_accel: float, kernel=None):
+                 brake_accel: float, leader_bandwidth: float | None = None, kernel=None):
         if not h_max > 0:
             raise ValueError(f"h_max = {h_max:g} s must be > 0")
         if not track_gain > 0 or not brake_accel > 0:
@@ -95,6 +100,9 @@ class ReferenceTracking:
         self.h_max = float(h_max)
         self.track_gain = float(track_gain)
         self.brake_accel = float(brake_accel)
+        self.leader_bandwidth = None if leader_bandwidth is None else float(leader_bandwidth)
+        self._p0_est = None
+        self._v0_est = None
         self.kernel = kernel
         if kernel is not None:
             from .reference_kernel import braking_gain_into
@@ -107,6 +115,28 @@ class ReferenceTracking:
         """Start the references at the vehicles' (measured) formation-corrected positions."""
         self.r = np.array(p_bar, dtype=float)
         self.substeps = 0
+        self._p0_est = None
+
+    def leader_estimate(self, dt: float, p0: np.ndarray) -> np.ndarray:
+        """The measured leader position through the alpha-beta tracker (or as it is).
+
+        A critically damped second-order observer with both poles at -omega_f,
+        discretised with alpha = 2 omega_f dt and beta = (omega_f dt)^2: it follows a
+        leader at constant velocity without lag, and one accelerating at a with a lag
+        of a / omega_f^2. It starts at the first measurement, at rest.
+        """
+        if self.leader_bandwidth is None:
+            return p0
+        if self._p0_est is None:
+            self._p0_est = np.array(p0, dtype=float)
+            self._v0_est = np.zeros_like(self._p0_est)
+            return self._p0_est.copy()
+        wdt = self.leader_bandwidth * dt
+        predicted = self._p0_est + dt * self._v0_est
+        residual = p0 - predicted
+        self._p0_est = predicted + 2.0 * wdt * residual
+        self._v0_est = self._v0_est + (wdt * wdt / dt) * residual
+        return self._p0_est.copy()
 
     def advance(self, t: float, dt: float, p0: np.ndarray, law=None) -> np.ndarray:
         """Integrate the references over [t, t + dt] with p0 held; their mean velocity (N, n) [m/s].
@@ -135,6 +165,7 @@ class ReferenceTracking:
 
     def __call__(self, t: float, dt: float, p_bar: np.ndarray, p0: np.ndarray, law=None) -> np.ndarray:
         """Velocity commands (N, n) [m/s] for the interval [t, t + dt] from measured p_bar and p0."""
+        p0 = self.leader_estimate(dt, p0)
         if self.kernel is not None:
             correction = np.empty_like(p_bar)
             self._braking(self.r - p_bar, self.track_gain, self.brake_accel, correction)

@@ -197,14 +197,14 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 def _run(args) -> int:
     from .io import write_json_atomic
-    from .runner import make_plant, run_scenario
+    from .runner import make_plant, run_controller
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario, seed=args.seed)
     plant = make_plant(scenario)  # a model that does not load is bad input: fail before any output
     out = args.out if args.out is not None else Path("out") / scenario.name
     _prepare_out(out, args.force)
-    runs = run_scenario(scenario, plant)
+    runs = [run_controller(scenario, spec, plant, before_flight=_announce) for spec in scenario.controllers]
     print(f"{scenario.name}: {scenario.plant} plant, {scenario.duration:g} s, dt = {scenario.dt:g} s, "
           f"settle_tol = {scenario.settle_tol:g} m, seed = {scenario.seed}")
     print(_table_header())
@@ -218,9 +218,11 @@ def _run(args) -> int:
         for r, entry in zip(runs, entries):
             f = r.extra["feasibility"]
             verdict = "feasible" if f["feasible"] else "NOT feasible"
+            hull = r.extra.get("min_hull_separation")
             print(f"{r.spec.label}: T_p = {_fmt(r.metrics.tp)} s is {verdict} (reach {_fmt(f['reach_time'])} s, "
                   f"predicted settling {_fmt(f['predicted_settling'])} s); min separation "
-                  f"{r.extra['min_separation']:.3f} m; saturated {100 * r.extra['saturation_fraction']:.1f} % of steps")
+                  f"{r.extra['min_separation']:.3f} m between centres, {_fmt(hull, '.3f')} m between hulls; "
+                  f"saturated {100 * r.extra['saturation_fraction']:.1f} % of steps")
             entry["recording"] = None
         if not args.no_rrd:
             from .record import record_run
@@ -259,6 +261,24 @@ def _run(args) -> int:
     path = write_json_atomic(out / "summary.json", summary)
     print(f"wrote {path}")
     return EXIT_FAILED_RUN if failed or record_failed else 0
+
+
+def _announce(spec, verdict: dict) -> None:
+    """The feasibility verdict of one controller, printed before it flies (stderr when infeasible)."""
+    if verdict.get("predicted_settling") is None:
+        print(f"{spec.label}: no verdict before the flight ({verdict.get('preview_error', 'no preview')})",
+              file=sys.stderr)
+        return
+    tp = verdict.get("tp")
+    if verdict["feasible"]:
+        print(f"{spec.label}: before the flight: T_p = {_fmt(tp)} s is feasible (reach {_fmt(verdict['reach_time'])} s, "
+              f"predicted settling {_fmt(verdict['predicted_settling'])} s)")
+    else:
+        least = verdict["min_feasible_tp"]
+        least = "none: the preview never settles" if math.isinf(least) else f"{_fmt(least)} s"
+        print(f"{spec.label}: before the flight: T_p = {_fmt(tp)} s is NOT feasible from this start (reach "
+              f"{_fmt(verdict['reach_time'])} s, predicted settling {_fmt(verdict['predicted_settling'])} s); "
+              f"smallest feasible T_p {least}", file=sys.stderr)
 
 
 def _design_bounds(scenario) -> dict:

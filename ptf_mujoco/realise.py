@@ -307,13 +307,8 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
     law = PTFLaw(topo, c=c, alpha=alpha, sign="tanh", boundary_layer=phi)
     dmax = float(np.diag(topo.H).max())
     h_max = min(dt, phi / (c * dmax))
-    if inner_bandwidth is None:  # kinematic plant: tracking of a single integrator
-        track, brake = 1.0 / dt / 2.0, math.inf
-    else:
-        track = inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
-        brake = spec.brake_fraction * accel_max
-    tracker = ReferenceTracking(law, topo, h_max=h_max, track_gain=track,
-                                brake_accel=brake if math.isfinite(brake) else 1e12, kernel=_kernel_for(law))
+    tracker, tracking = _tracker(spec, law, topo, dt=dt, h_max=h_max, inner_bandwidth=inner_bandwidth,
+                                 accel_max=accel_max, kernel=_kernel_for(law))
     flown = {
         "realisation": "reference", "c": float(c), "alpha": float(alpha),
         "reference": {
@@ -321,9 +316,26 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
             "band": float(phi / c * g * u0), "substep_max": float(h_max),
             "theorem1": theorem1_conditions(design, c, alpha),
         },
-        "tracking": {"gain": float(track), "brake_accel": float(brake), "inner_bandwidth": inner_bandwidth},
+        "tracking": tracking,
     }
     return Flown("ptf", law, design, "reference", flown, tracker=tracker)
+
+
+def _tracker(spec: ControllerSpec, law, topo, *, dt: float, h_max: float, inner_bandwidth: float | None,
+             accel_max: float | None, kernel=None) -> tuple[ReferenceTracking, dict]:
+    """Layer 2 of the reference realisation for a spec, and its summary entry."""
+    if inner_bandwidth is None:  # kinematic plant: tracking of a single integrator
+        track, brake, leader_bw = 1.0 / dt / 2.0, math.inf, None
+    else:
+        track = inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
+        brake = spec.brake_fraction * accel_max
+        # the leader tracker at twice the velocity loop's bandwidth: it adds no lag the
+        # vehicles could follow, and keeps position noise out of the feed-forward
+        leader_bw = 2.0 * inner_bandwidth
+    tracker = ReferenceTracking(law, topo, h_max=h_max, track_gain=track, leader_bandwidth=leader_bw,
+                                brake_accel=brake if math.isfinite(brake) else 1e12, kernel=kernel)
+    return tracker, {"gain": float(track), "brake_accel": float(brake), "inner_bandwidth": inner_bandwidth,
+                     "leader_filter_bandwidth": leader_bw}
 
 
 def _python(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwidth: float | None,
@@ -345,12 +357,6 @@ def _python(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwi
     flown = {"realisation": spec.realisation, "law": source, "params": dict(spec.params)}
     if spec.realisation == "direct":
         return Flown("python", law, None, "direct", flown)
-    if inner_bandwidth is None:  # kinematic plant: tracking of a single integrator
-        track, brake = 1.0 / dt / 2.0, math.inf
-    else:
-        track = inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
-        brake = spec.brake_fraction * accel_max
-    tracker = ReferenceTracking(law, topo, h_max=dt, track_gain=track,
-                                brake_accel=brake if math.isfinite(brake) else 1e12)
-    flown["tracking"] = {"gain": float(track), "brake_accel": float(brake), "inner_bandwidth": inner_bandwidth}
+    tracker, flown["tracking"] = _tracker(spec, law, topo, dt=dt, h_max=dt, inner_bandwidth=inner_bandwidth,
+                                          accel_max=accel_max)
     return Flown("python", law, None, "reference", flown, tracker=tracker)

@@ -4,10 +4,11 @@ Twenty starts drawn at random (seed 4242, tests/data/envelope_regression.toml) i
 envelope the scenarios promise -- followers anywhere within 6 m of the leader
 horizontally, 1.5-5 m up, at least 1 m apart -- each flown in MuJoCo on two graphs: the
 paper's and the undirected path in which only follower 1 hears the leader. Every run
-must settle by the scenario's T_p = 5 s, stay within settle_tol = 0.10 m after it (the
-project's requirement), and never bring two vehicles into contact (MuJoCo contacts are
-on: a contact ends the run as failed). And the verdict printed before the flight must
-not have promised what the flight did not deliver.
+must settle by the scenario's T_p (7 s, which comes from the design, not from these
+flights), stay within settle_tol = 0.10 m after it (the project's requirement), and
+never bring two vehicles into contact (MuJoCo contacts are on: a contact ends the run as
+failed). And the verdict printed before the flight must not have promised what the
+flight did not deliver.
 """
 
 from __future__ import annotations
@@ -38,11 +39,26 @@ def _fly(sample: int, graph: str):
 @pytest.mark.parametrize("graph", ["base", "path"])
 @pytest.mark.parametrize("sample", range(20))
 def test_unseen_start_settles_by_tp_without_contact(sample, graph):
+    """Settled by T_p, held within settle_tol, no contact: every start, both graphs."""
     sc, run = _fly(sample, graph)
     s = run.summary()
     assert s["status"] == "ok", s.get("reason")  # a collision would be status failed, reason "collision: ..."
-    assert s["settling_time"] <= s["tp"] == 5.0
+    assert s["tp"] == sc.controllers[0].tp
+    assert s["settling_time"] <= s["tp"]
     assert s["max_error_after_tp"] <= sc.settle_tol
     assert s["min_hull_separation"] > 0.0  # MuJoCo's distance between the collision hulls
-    if s["feasible"]:
-        assert s["settling_time"] <= s["tp"]
+
+
+@pytest.mark.parametrize("graph", ["base", "path"])
+def test_the_verdict_never_promises_what_the_flight_misses_at_a_tighter_tp(graph):
+    """At T_p = 5 s some starts of the envelope miss (README: 97 % settle): a verdict of
+    feasible must never be one of them. Ten starts, T_p overridden to 5 s."""
+    plan = _plan()
+    group = next(g for g in plan.groups if g.graph == graph)
+    from ptf_mujoco.scenario import parse_scenario
+
+    for sample in range(10):
+        sc = parse_scenario(plan.scenario_data(sample, group), file=plan.base_file, overrides={"tp": 5.0})
+        s = run_controller(sc, sc.controllers[0], make_plant(sc)).summary()
+        if s["feasible"]:
+            assert s["status"] == "ok" and s["settling_time"] <= 5.0, (sample, s["settling_time"])

@@ -136,3 +136,29 @@ def test_compiled_reference_step_equals_the_numpy_code():
             # same expressions; H @ r is summed by BLAS in numpy and left to right here
             assert np.allclose(wa, wb, rtol=1e-9, atol=1e-9)
         assert a.substeps == b.substeps
+
+
+def test_leader_tracker_follows_a_constant_velocity_without_lag_and_cuts_noise():
+    """The alpha-beta tracker is a type-2 loop: zero steady-state error for a ramp; with
+    poles at -omega_f its position noise is sqrt((2a^2 + 2b - 3ab) / (a (4 - 2a - b))) of the
+    measurement's (Kalata's alpha-beta variance ratio), 0.36 at omega_f dt = 0.148."""
+    topo = GRAPHS["base"]
+    ref, *_ = _layer(topo, tr=2.5, band=0.01, u0=2.0)
+    ref.leader_bandwidth = 14.8
+    dt = 0.01
+    ref.reset(np.zeros((6, 3)))
+    v0 = np.array([1.5, -0.5, 0.2])
+    for k in range(400):
+        est = ref.leader_estimate(dt, v0 * k * dt)
+    assert np.allclose(est, v0 * 399 * dt, atol=1e-9)
+    rng = np.random.default_rng(1)
+    ref.reset(np.zeros((6, 3)))
+    err = []
+    for k in range(20000):
+        est = ref.leader_estimate(dt, rng.normal(0.0, 0.02, 3))
+        if k > 200:
+            err.append(est)
+    a, b = 2 * 0.148, 0.148**2
+    ratio = math.sqrt((2 * a * a + 2 * b - 3 * a * b) / (a * (4 - 2 * a - b)))
+    # 5 %: the standard error of a standard deviation from ~60000 correlated samples
+    assert np.std(err) == pytest.approx(0.02 * ratio, rel=0.05)

@@ -165,7 +165,7 @@ def test_same_seed_gives_bit_identical_trajectories_and_another_seed_does_not():
 
 
 # ----------------------------------------------------------------------------- faults
-FAULT_T = 14.0  # every fault scenario injects at t = 14 s, after T_p = 12 s
+FAULT_T = 14.0  # every fault scenario injects at t = 14 s, after T_p = 7 s
 
 
 @lru_cache(maxsize=None)
@@ -203,17 +203,22 @@ def test_link_drop_that_breaks_the_tree_names_the_cut_off_followers():
     _, run = flight("link_drop_tree")
     (d,) = run.extra["faults"]["link_drops"]
     assert d["breaks_spanning_tree"] is True and d["unreachable"] == [4, 5, 6]
-    # cut off from the leader, followers 4-6 coast on the leader-state feed-forward:
-    # follower 4, which lost the link, drifts further from its slot than with the intact
-    # graph (by more than 2 mm: twice the error's sample-to-sample change at 100 Hz)...
-    def follower_error(r, i):
+
+    def follower_error(r, i, t0, t1):
         t = r.result.t
-        sel = (t >= FAULT_T) & (t < 16.0)
+        sel = (t >= t0) & (t < t1)
         return np.linalg.norm(r.result.xi[sel, i - 1], axis=1).max()
 
-    assert follower_error(run, 4) > follower_error(base, 4) + 2e-3
-    # ...but the feed-forward keeps the swarm inside the 0.10 m requirement meanwhile
-    assert error_after(run, FAULT_T, 16.0) <= 0.10
+    # Cut off from the leader for 2 s (14-16 s), the references of followers 4-6 lose the
+    # only path to p_0 (positions only, as in the paper) and stop following it: the error
+    # grows towards the leader's displacement over the drop, at least half its 1.8 m/s peak
+    # speed times 2 s...
+    assert follower_error(run, 4, FAULT_T, 16.0) > 0.5 * 1.8 * 2.0 * 0.5
+    # ...while follower 1, still linked, stays within the requirement
+    assert follower_error(run, 1, FAULT_T, 16.0) <= 0.10
+    # once the link is back the formation recovers: within 0.10 m again by 18 s
+    assert follower_error(run, 4, 17.9, 18.01) <= 0.10
+    assert follower_error(base, 4, FAULT_T, 16.0) <= 0.10
 
 
 def test_measurement_noise_and_latency_cost_accuracy():
@@ -229,7 +234,11 @@ def test_gust_beyond_the_design_bound_pushes_the_formation_out_and_it_recovers()
     sc, run = flight("strong_gust")
     assert sc.mujoco.wind.gust["amplitude"][1] == 8.0 and sc.d_max == 0.5
     assert run.ok
-    assert error_after(run, FAULT_T, FAULT_T + 3) > 2 * error_after(base, FAULT_T, FAULT_T + 3)
+    # the gust pushes: the error rises by more than 2 cm (ten times its sample-to-sample
+    # change in the undisturbed flight) over the intact run in the same window...
+    assert error_after(run, FAULT_T, FAULT_T + 3) > error_after(base, FAULT_T, FAULT_T + 3) + 0.02
+    # ...and the formation is back within the 0.10 m requirement after it
+    assert error_after(run, FAULT_T + 3) <= 0.10
 
 
 def test_an_error_from_an_extended_base_names_the_file_it_came_from(tmp_path):
