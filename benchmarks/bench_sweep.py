@@ -6,11 +6,13 @@ Three measurements, all within this one run of the script (the ratios are what c
 
 1. Fixed cost per run. A worker flies every run as: build the run's scenario (deep copy
    and ``parse_scenario``), construct the plant, ``run_controller``, format the row.
-   With T(D) the median wall time of that for a hexagon run of D simulated seconds,
-   the cost that does not grow with D is F = T(D1) - D1 (T(D2) - T(D1)) / (D2 - D1),
-   D2 = 20 s, D1 = max(T_p + 1, 5) s (at or above T_p, where the feasibility preview's
-   horizon grows with D too). The loop time of a 20-s run is T(20) - F. The parts of F
-   (scenario, plant, a run of one law period) are timed directly as well.
+   The fixed cost F is what that costs whatever the run's length: the scenario, the
+   plant, the row, and a run of one law period (the law's set-up and the metrics), less
+   that run's feasibility verdict (``runner.feasibility_report``, timed by a wrapper).
+   The verdict flies previews of the law from the run's own start over max(D, T_p), so it
+   is per-run work that no cache can share; it is reported on its own. The loop time of
+   a 20-s run is its run_controller time less its verdict. The whole-run times T(D1) and
+   T(20 s) are printed as well, D1 = max(T_p + 1, 5) s.
 2. Worker scaling: runs of scenarios/sweeps/hexagon_envelope.toml (8 s each, from a
    start that flies them in full, on each of its graphs) flown by one worker (in this process, as ``--workers 1`` does) and by a pool of N
    spawned workers. Both end to end (including the workers' start: imports, model,
@@ -52,6 +54,29 @@ def full_length_sample(plan, group, duration: float, tries: int = 20) -> int:
     return 0
 
 
+_VERDICT = [0.0]  # seconds spent in runner.feasibility_report, when it can be timed
+
+
+def _time_verdict() -> bool:
+    """Wrap runner.feasibility_report with a timer (the run's verdict: previews flown from its start)."""
+    from ptf_mujoco import runner
+
+    inner = getattr(runner, "feasibility_report", None)
+    if inner is None or getattr(inner, "_timed", False):
+        return inner is not None
+
+    def timed(*a, **kw):
+        t = time.perf_counter()
+        try:
+            return inner(*a, **kw)
+        finally:
+            _VERDICT[0] += time.perf_counter() - t
+
+    timed._timed = True
+    runner.feasibility_report = timed
+    return True
+
+
 def per_run_times(plan, group, duration: float, repeats: int, k: int = 0) -> dict:
     """Median times [s] of the parts of one worker run of ``duration`` simulated seconds from start k."""
     from dataclasses import replace
@@ -59,8 +84,9 @@ def per_run_times(plan, group, duration: float, repeats: int, k: int = 0) -> dic
     from ptf_mujoco.runner import make_plant, run_controller
 
     plan = replace(plan, duration=duration)
-    parts = {"scenario": [], "plant": [], "run": [], "row": [], "total": []}
+    parts = {"scenario": [], "plant": [], "run": [], "verdict": [], "row": [], "total": []}
     for _ in range(repeats):
+        _VERDICT[0] = 0.0
         t0 = time.perf_counter()
         sc = plan.scenario(k, group)
         spec = next(x for x in sc.controllers if x.label == group.controller)
@@ -73,7 +99,7 @@ def per_run_times(plan, group, duration: float, repeats: int, k: int = 0) -> dic
         t4 = time.perf_counter()
         if s.get("status", "ok") != "ok":
             print(f"   note: the {duration:g}-s run from start {k} failed: {s.get('reason')}")
-        for key, val in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0)):
+        for key, val in zip(parts, (t1 - t0, t2 - t1, t3 - t2, _VERDICT[0], t4 - t3, t4 - t0)):
             parts[key].append(val)
     return {k: statistics.median(v) for k, v in parts.items()}
 
@@ -116,6 +142,7 @@ def main() -> int:
     print(f"hexagon_case1 runs from hexagon_envelope starts; T_p = {tp:g} s; inner loop: {jit}")
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (other work on the machine skews the ratios)")
 
+    timed = _time_verdict()
     per_run_times(plan, group, 0.01, 1)  # this process's start: imports, design, kernel
     d1, d2 = max(tp + 1.0, 5.0), 20.0
     k = full_length_sample(plan, group, d2)
@@ -124,17 +151,25 @@ def main() -> int:
     t1 = per_run_times(plan, group, d1, args.repeats, k)
     t2 = per_run_times(plan, group, d2, args.repeats, k)
     slope = (t2["total"] - t1["total"]) / (d2 - d1)
-    fixed = t1["total"] - slope * d1
-    loop20 = t2["total"] - fixed
+    fixed_fit = t1["total"] - slope * d1
+    # what a run costs whatever its length: its scenario, plant, row, and the set-up inside
+    # run_controller (a run of one law period, less its verdict's previews)
+    direct = tiny["scenario"] + tiny["plant"] + tiny["row"] + tiny["run"] - (tiny["verdict"] if timed else 0.0)
+    loop20 = t2["run"] - (t2["verdict"] if timed else 0.0)
     print("\n1. per run (median of %d)" % args.repeats)
     print(f"   scenario build + parse      {1e3 * tiny['scenario']:8.2f} ms")
     print(f"   plant construction          {1e3 * tiny['plant']:8.2f} ms")
-    print(f"   run of one law period       {1e3 * tiny['run']:8.2f} ms (law, feasibility preview over T_p, metrics)")
+    print(f"   run of one law period       {1e3 * tiny['run']:8.2f} ms, of which the verdict {1e3 * tiny['verdict']:.2f} ms")
     print(f"   row                         {1e3 * tiny['row']:8.2f} ms")
-    print(f"   T({d1:g} s) = {t1['total']:.3f} s, T({d2:g} s) = {t2['total']:.3f} s, slope {1e3 * slope:.1f} ms per simulated s")
-    print(f"   fixed cost F                {1e3 * fixed:8.2f} ms")
-    print(f"   loop time of a 20-s run     {loop20:8.3f} s ({d2 / loop20:.1f}x real time in one process)")
-    print(f"   F / loop time               {100 * fixed / loop20:8.2f} %   (target <= 5 %)")
+    print(f"   fixed cost F                {1e3 * direct:8.2f} ms (the above, less the verdict)")
+    print(f"   loop of a 20-s run          {loop20:8.3f} s ({d2 / loop20:.1f}x real time; run_controller less its verdict)")
+    print(f"   F / loop time               {100 * direct / loop20:8.2f} %   (target <= 5 %)")
+    if timed:
+        print(f"   the verdict (previews flown from each run's start, not shareable between runs): "
+              f"{1e3 * t1['verdict']:.0f} ms at {d1:g} s, {1e3 * t2['verdict']:.0f} ms at {d2:g} s, "
+              f"{100 * t2['verdict'] / t2['total']:.0f} % of a {d2:g}-s run")
+    print(f"   whole run T({d1:g} s) = {t1['total']:.3f} s, T({d2:g} s) = {t2['total']:.3f} s; "
+          f"the straight line through them meets 0 s at {1e3 * fixed_fit:.1f} ms")
 
     dur = plan.duration
     k8 = full_length_sample(plan, group, dur)
