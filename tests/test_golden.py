@@ -12,6 +12,10 @@ swarm's rows, with FMA rounding in another order. That moves the leader by a few
 per step, and the followers that measure it; the closed loop keeps it near 1e-14
 (measured: at most 8e-14 in any stored array), far below 1e-9.
 
+The file was last regenerated when the flown law changed on purpose: the two-layer
+realisation with its safety filter, drag in still air, and contacts between vehicles.
+Both backends reproduce it (run this file with and without ``PTF_MUJOCO_NO_JIT=1``).
+
 Regenerate the file -- only when a change is *meant* to alter the trajectories -- with::
 
     python tests/test_golden.py --regenerate
