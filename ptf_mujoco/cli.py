@@ -163,6 +163,12 @@ def _fmt(x, spec: str = ".4g") -> str:
     return format(x, spec)
 
 
+def _secs(x) -> str:
+    """A time with its unit, or "never"."""
+    text = _fmt(x)
+    return text if text in ("never", "-") else f"{text} s"
+
+
 EXIT_FAILED_RUN = 1
 
 
@@ -220,7 +226,7 @@ def _run(args) -> int:
             verdict = "feasible" if f["feasible"] else "NOT feasible"
             hull = r.extra.get("min_hull_separation")
             print(f"{r.spec.label}: T_p = {_fmt(r.metrics.tp)} s is {verdict} (reach {_fmt(f['reach_time'])} s, "
-                  f"predicted settling {_fmt(f['predicted_settling'])} s); min separation "
+                  f"predicted settling {_secs(f['predicted_settling'])}); min separation "
                   f"{r.extra['min_separation']:.3f} m between centres, {_fmt(hull, '.3f')} m between hulls; "
                   f"saturated {100 * r.extra['saturation_fraction']:.1f} % of steps")
             entry["recording"] = None
@@ -272,12 +278,15 @@ def _announce(spec, verdict: dict) -> None:
     tp = verdict.get("tp")
     if verdict["feasible"]:
         print(f"{spec.label}: before the flight: T_p = {_fmt(tp)} s is feasible (reach {_fmt(verdict['reach_time'])} s, "
-              f"predicted settling {_fmt(verdict['predicted_settling'])} s)")
+              f"predicted settling {_secs(verdict['predicted_settling'])})")
     else:
         least = verdict["min_feasible_tp"]
-        least = "none: the preview never settles" if math.isinf(least) else f"{_fmt(least)} s"
+        if not verdict.get("collision_avoidance", True):
+            least = "none without collision avoidance (safety = 'none': nothing keeps the vehicles apart)"
+        else:
+            least = "none: the preview never settles" if math.isinf(least) else f"{_fmt(least)} s"
         print(f"{spec.label}: before the flight: T_p = {_fmt(tp)} s is NOT feasible from this start (reach "
-              f"{_fmt(verdict['reach_time'])} s, predicted settling {_fmt(verdict['predicted_settling'])} s); "
+              f"{_fmt(verdict['reach_time'])} s, predicted settling {_secs(verdict['predicted_settling'])}); "
               f"smallest feasible T_p {least}", file=sys.stderr)
 
 

@@ -146,11 +146,12 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: floa
       on an envelope-limited model of the vehicles (speed and acceleration limits, the
       inner velocity loop as a first-order lag).
 
-    ``feasible`` is true iff reach_time <= T_p and (1 + FEASIBILITY_MARGIN) times the
+    ``feasible`` is true iff reach_time <= T_p, (1 + FEASIBILITY_MARGIN) times the
     larger of ``predicted_settling`` and ``predicted_settling_slow`` (the preview with
-    the attitude lag times SLOW_LAG) is <= T_p. ``min_feasible_tp`` is the smallest T_p
-    for which the verdict would say feasible from this start (inf when the preview
-    never settles).
+    the attitude lag times SLOW_LAG) is <= T_p, and the collision-avoidance filter is on
+    (``collision_avoidance``: the preview cannot foresee contacts). ``min_feasible_tp``
+    is the smallest T_p for which the verdict would say feasible from this start (inf
+    when the preview never settles, or without the filter).
     """
     from .feasibility import check_feasibility, predict_settling
 
@@ -194,8 +195,13 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: floa
     d["predicted_settling"] = predicted
     d["predicted_settling_slow"] = worst
     d["margin"] = FEASIBILITY_MARGIN
-    d["min_feasible_tp"] = float(min_tp)
-    d["feasible"] = bool(tp is not None and reach.min_tp <= tp and factor * worst <= tp)
+    d["min_feasible_tp"] = float(min_tp) if spec.safety == "cbf" else float("inf")
+    # The preview has no contacts: only the safety filter keeps the flown vehicles apart.
+    # Without it two thirds of the envelope's starts end in a collision that the preview
+    # cannot foresee, so the verdict does not vouch for such a run.
+    d["collision_avoidance"] = spec.safety == "cbf"
+    d["feasible"] = bool(tp is not None and reach.min_tp <= tp and factor * worst <= tp
+                         and d["collision_avoidance"])
     return d
 
 

@@ -73,6 +73,23 @@ def test_direct_realisation_misses_five_seconds_and_the_verdict_says_so():
     assert run.metrics.settling_time > 5.0
 
 
+def test_without_collision_avoidance_the_verdict_never_says_feasible():
+    # The preview has no contacts. Over the envelope's 200 starts on four graphs, 543 of 800
+    # unfiltered runs ended in a collision, 108-114 per graph after a preview that settled in
+    # time (README): so a controller with safety = "none" is never called feasible, and
+    # hexagon_unfiltered's followers do collide.
+    from ptf_mujoco.runner import make_plant, run_controller
+
+    sc = load_scenario(SCENARIOS / "hexagon_unfiltered.toml")
+    sc = dataclasses.replace(sc, duration=1.0)
+    run = run_controller(sc, sc.controllers[0], make_plant(sc))
+    f = run.extra["feasibility"]
+    assert f["collision_avoidance"] is False and f["feasible"] is False
+    assert f["min_feasible_tp"] == float("inf")
+    assert f["predicted_settling"] * 1.2 < sc.controllers[0].tp  # the preview alone would pass
+    assert run.extra["reason"].startswith("collision: ")
+
+
 def test_case2_at_two_seconds_is_reported_infeasible():
     # case 2 starts ~7 m from its slots: at 6 m/s and g tan(35 deg) of acceleration no
     # vehicle gets there in 2 s, whatever the law

@@ -66,22 +66,25 @@ def example2():
     return _scenario_runs("paper_example2")
 
 
-def test_example2_all_gammas_and_roots_converge_by_tp(example2):
-    sc, runs = example2
-    assert len(runs) == 6
-    for r in runs:
-        assert r.metrics.max_error_after_tp <= _band(sc, r), r.spec.label
+class TestExample2:
+    """Example 2: every gamma and root of eq. 19 (a class of its own, so that pytest-xdist's
+    loadscope may fly it on another worker than Examples 1 and 3)."""
 
+    def test_example2_all_gammas_and_roots_converge_by_tp(self, example2):
+        sc, runs = example2
+        assert len(runs) == 6
+        for r in runs:
+            assert r.metrics.max_error_after_tp <= _band(sc, r), r.spec.label
 
-def test_example2_smaller_gamma_means_larger_gain_and_more_energy(example2):
-    sc, runs = example2
-    low = [r for r in runs if r.spec.alpha_root == "low"]
-    gammas = [r.spec.gamma for r in low]
-    assert gammas == sorted(gammas)
-    cs = [r.c for r in low]
-    energies = [r.metrics.energy for r in low]
-    assert cs[0] > cs[1] > cs[2]
-    assert energies[0] > energies[1] > energies[2]
+    def test_example2_smaller_gamma_means_larger_gain_and_more_energy(self, example2):
+        sc, runs = example2
+        low = [r for r in runs if r.spec.alpha_root == "low"]
+        gammas = [r.spec.gamma for r in low]
+        assert gammas == sorted(gammas)
+        cs = [r.c for r in low]
+        energies = [r.metrics.energy for r in low]
+        assert cs[0] > cs[1] > cs[2]
+        assert energies[0] > energies[1] > energies[2]
 
 
 @pytest.fixture(scope="module")
@@ -90,41 +93,42 @@ def example3():
     return sc, {r.spec.label: r for r in runs}
 
 
-def test_example3_ptf_settles_first_then_fixed_time(example3):
-    sc, runs = example3
-    ts = {k: r.metrics.settling_time for k, r in runs.items()}
-    assert ts["ptf"] < ts["fixed_time"] < sc.tp
-    assert ts["ptf_tanh"] < sc.tp
+class TestExample3:
+    """Example 3: the PTF law against (33), (34) and linear consensus (a class of its own, as
+    Example 2)."""
 
+    def test_example3_ptf_settles_first_then_fixed_time(self, example3):
+        sc, runs = example3
+        ts = {k: r.metrics.settling_time for k, r in runs.items()}
+        assert ts["ptf"] < ts["fixed_time"] < sc.tp
+        assert ts["ptf_tanh"] < sc.tp
 
-def test_example3_tv_prescribed_settles_at_t_pre_then_loses_the_leader(example3):
-    sc, runs = example3
-    r = runs["tv_prescribed"]
-    e = max_error(r.result)
-    t = r.result.t
-    t_pre = r.spec.params["t_pre"]
-    at = np.argmin(np.abs(t - t_pre))
-    # converges only as t -> t_pre: still > 5 cm 0.1 s before, < 1 mm at t_pre
-    assert e[np.argmin(np.abs(t - (t_pre - 0.1)))] > 0.05
-    assert e[at] < 1e-3
-    # u = 0 after t_pre: the followers drift with d_i while the leader moves at
-    # 0.8 + cos(0.8 t), so the error grows to metres by the end
-    assert np.all(r.result.u[t > t_pre] == 0)
-    assert e[-1] > 1.0
-    assert r.metrics.settling_time == float("inf")
+    def test_example3_tv_prescribed_settles_at_t_pre_then_loses_the_leader(self, example3):
+        sc, runs = example3
+        r = runs["tv_prescribed"]
+        e = max_error(r.result)
+        t = r.result.t
+        t_pre = r.spec.params["t_pre"]
+        at = np.argmin(np.abs(t - t_pre))
+        # converges only as t -> t_pre: still > 5 cm 0.1 s before, < 1 mm at t_pre
+        assert e[np.argmin(np.abs(t - (t_pre - 0.1)))] > 0.05
+        assert e[at] < 1e-3
+        # u = 0 after t_pre: the followers drift with d_i while the leader moves at
+        # 0.8 + cos(0.8 t), so the error grows to metres by the end
+        assert np.all(r.result.u[t > t_pre] == 0)
+        assert e[-1] > 1.0
+        assert r.metrics.settling_time == float("inf")
 
+    def test_example3_ptf_keeps_tracking_over_the_whole_time_axis(self, example3):
+        sc, runs = example3
+        for label in ("ptf", "ptf_tanh"):
+            r = runs[label]
+            assert r.metrics.max_error_after_tp <= _band(sc, r)
 
-def test_example3_ptf_keeps_tracking_over_the_whole_time_axis(example3):
-    sc, runs = example3
-    for label in ("ptf", "ptf_tanh"):
-        r = runs[label]
-        assert r.metrics.max_error_after_tp <= _band(sc, r)
-
-
-def test_linear_consensus_does_not_settle_on_a_moving_leader(example3):
-    # a proportional law lags a leader of speed up to 1.8 m/s: steady error > settle_tol
-    sc, runs = example3
-    assert runs["linear"].metrics.final_error > sc.settle_tol
+    def test_linear_consensus_does_not_settle_on_a_moving_leader(self, example3):
+        # a proportional law lags a leader of speed up to 1.8 m/s: steady error > settle_tol
+        sc, runs = example3
+        assert runs["linear"].metrics.final_error > sc.settle_tol
 
 
 def test_kinematic_plant_is_deterministic():
