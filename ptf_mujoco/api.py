@@ -232,6 +232,12 @@ class FlightResult:
         """(K, N + 1, 4) rotor thrusts [N], the leader first; None on the kinematic plant."""
         return self.run.result.extras.get("rotor_thrust")
 
+    @property
+    def rotor_power(self) -> np.ndarray | None:
+        """(K, N + 1) rotor induced power [W] per vehicle (momentum theory, the summary's
+        ``rotor_power``), the leader first; None on the kinematic plant."""
+        return self.run.result.extras.get("rotor_power")
+
     # metrics ------------------------------------------------------------------
     def _num(self, key: str, missing: float) -> float | None:
         v = self.summary.get(key)

@@ -114,3 +114,37 @@ def ring_order(offsets: np.ndarray) -> np.ndarray:
     a = centred @ vt[0]
     b = centred @ vt[1] if vt.shape[0] > 1 else np.zeros(n)
     return np.argsort(np.arctan2(b, a), kind="stable")
+
+
+def induced_power(thrust: np.ndarray, disc_area: np.ndarray, air_density: float) -> np.ndarray:
+    """Rotor induced power by momentum theory, summed per vehicle [W].
+
+    P = T^1.5 / sqrt(2 rho A) per rotor, the ideal power to make thrust T with a disc of
+    area A in air of density rho (hover momentum theory, e.g. J. G. Leishman, *Principles
+    of Helicopter Aerodynamics*, 2nd ed., Cambridge University Press 2006, ch. 2). It
+    leaves out profile power and the induced-velocity change of climb or forward flight.
+
+    ``thrust`` (K, V, R) [N], ``disc_area`` (V, R) [m^2], ``air_density`` [kg/m^3];
+    returns (K, V). A negative thrust counts as zero.
+    """
+    t = np.maximum(np.asarray(thrust, dtype=float), 0.0)
+    return (t * np.sqrt(t) / np.sqrt(2.0 * air_density * np.asarray(disc_area, dtype=float))).sum(axis=-1)
+
+
+def power_summary(t: np.ndarray, power: np.ndarray, names, air_density: float) -> dict:
+    """Mean and peak induced power per vehicle [W] and its energy [J] over the samples
+    (trapezoidal), for the summary."""
+    if power.shape[0] < 2:
+        energy = np.zeros(power.shape[1])
+    else:
+        energy = (0.5 * (power[1:] + power[:-1]) * np.diff(t)[:, None]).sum(axis=0)
+    span = float(t[-1] - t[0]) if t.size > 1 else 0.0
+    mean = energy / span if span > 0 else power.mean(axis=0)
+    return {
+        "model": "momentum theory, induced power T^1.5 / sqrt(2 rho A) per rotor",
+        "air_density": air_density,
+        "vehicles": list(names),
+        "mean_W": [float(x) for x in mean],
+        "peak_W": [float(x) for x in power.max(axis=0)],
+        "energy_J": [float(x) for x in energy],
+    }

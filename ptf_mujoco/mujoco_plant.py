@@ -39,7 +39,7 @@ from controllers.cascade import CascadeController, quat_to_rotmat
 
 from .errors import CollisionError, SimulationError
 from .scenario import Scenario
-from .vehicle import SwarmIndex, VehicleHulls, load_model, swarm_params
+from .vehicle import SwarmIndex, VehicleHulls, load_model, rotor_disc_areas, swarm_params
 from .wind import (
     CompositeWind,
     ConstantWind,
@@ -109,6 +109,7 @@ class MujocoPlant:
         self.model = load_model(mj.model)
         self.model.opt.timestep = scenario.dt
         self.index = SwarmIndex.from_model(self.model, source=mj.model)
+        self.disc_areas = rotor_disc_areas(self.model, self.index, source=mj.model)  # (N+1, 4) [m^2]
         if self.index.n_followers != scenario.n_followers:
             from .errors import ScenarioError
 

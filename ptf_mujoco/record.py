@@ -22,6 +22,7 @@ entity                                                 content
 ``metrics/error/follower{i}``, ``metrics/error/max``   |xi_i| [m]
 ``metrics/velocity/follower{i}/{cmd,actual}/{x,y,z}``  velocity [m/s]
 ``metrics/thrust/{name}/{1..R}``                       rotor thrust [N] (if recorded)
+``metrics/power/{name}``                               rotor induced power [W] (if recorded)
 ``metrics/saturated/follower{i}``                      0/1 saturation flag (if recorded)
 ``description``                                        static markdown: run, graph, units
 =====================================================  ==================================
@@ -115,6 +116,7 @@ class _Run:
     quat_xyzw: np.ndarray | None  # (K, N+1, 4)
     rotor_thrust: np.ndarray | None  # (K, N+1, R)
     saturated: np.ndarray | None  # (K, N) float 0/1
+    rotor_power: np.ndarray | None  # (K, N+1) induced power [W]
     wind: np.ndarray | None  # (K, N+1, 3)
     edges: np.ndarray  # (E, 2) int
     order: np.ndarray  # (N,) followers in slot order around the formation
@@ -221,6 +223,11 @@ def _validate(
         thrust = _as_float('result.extras["rotor_thrust"]', extras["rotor_thrust"])
         _check_shape('result.extras["rotor_thrust"]', thrust, (k, n + 1, None))
 
+    power = None
+    if extras.get("rotor_power") is not None:
+        power = _as_float('result.extras["rotor_power"]', extras["rotor_power"])
+        _check_shape('result.extras["rotor_power"]', power, (k, n + 1))
+
     saturated = None
     if extras.get("saturated") is not None:
         saturated = _as_float('result.extras["saturated"]', extras["saturated"])
@@ -273,6 +280,7 @@ def _validate(
         quat_xyzw=quat_xyzw,
         rotor_thrust=thrust,
         saturated=saturated,
+        rotor_power=power,
         wind=wind,
         edges=e.astype(int),
         order=order,
@@ -593,6 +601,13 @@ def _send_metrics(rec: rr.RecordingStream, run: _Run) -> None:
                     name=f"{name} rotor {r + 1} [N]", color=shade,
                 )
 
+    if run.rotor_power is not None:
+        for j, name in enumerate(names):
+            _send_series(
+                rec, f"metrics/power/{name}", tc, run.rotor_power[:, j],
+                name=f"{name} induced power [W]", color=colors[j],
+            )
+
     if run.saturated is not None:
         for i in range(n):
             _send_series(
@@ -629,6 +644,8 @@ def _blueprint(run: _Run) -> rrb.Blueprint:
                 name="Thrust",
             )
         )
+    if run.rotor_power is not None:
+        plots.append(rrb.TimeSeriesView(origin="metrics/power", name="Rotor induced power [W]"))
     if run.saturated is not None:
         plots.append(rrb.TimeSeriesView(origin="metrics/saturated", name="Saturated (0/1)"))
     left = rrb.Tabs(

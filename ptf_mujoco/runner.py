@@ -13,7 +13,7 @@ import numpy as np
 from controllers.design import PTFDesign
 
 from .errors import SimulationError
-from .metrics import Metrics, compute_metrics, min_separation
+from .metrics import Metrics, compute_metrics, induced_power, min_separation, power_summary
 from .plants import KinematicPlant
 from .realise import Flown, LawError, build_flown, design_for  # noqa: F401  (design_for: the CLI's design command)
 from .result import RunResult
@@ -344,6 +344,13 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
         extra.update(plant.separation_report())  # between hulls (MuJoCo geometry), every interval
         extra["saturation_fraction"] = float(plant.saturated_steps.sum() / max(1, plant.inner_steps * N))
         extra["mujoco_warnings"] = plant.warnings()
+        thrust = result.extras.get("rotor_thrust")
+        if thrust is not None and len(thrust):
+            from .vehicle import AIR_DENSITY
+
+            power = induced_power(thrust, plant.disc_areas, AIR_DENSITY)  # (K, N+1) [W]
+            result.extras["rotor_power"] = power
+            extra["rotor_power"] = power_summary(result.t, power, plant.index.names, AIR_DENSITY)
     return ControllerRun(spec, result, metrics, design, flown, extra)
 
 

@@ -520,3 +520,37 @@ class VehicleHulls:
             radius[row] = float(np.max(offset + model.geom_rbound[ids]))
         radius.setflags(write=False)
         return cls(geom_vehicle=_readonly(geom_vehicle), geoms=tuple(geoms), radius=radius)
+
+
+#: Air density for the rotors' momentum theory [kg/m^3]: sea-level ISA air, the value of
+#: Menagerie's X2 model (models/README.md); the swarm model itself sets no air.
+AIR_DENSITY = 1.225
+
+
+def rotor_disc_areas(model: mujoco.MjModel, index: SwarmIndex, source: str = _MODEL_LABEL) -> np.ndarray:
+    """(N+1, 4) rotor disc areas [m^2] from the geoms ``{vehicle}_rotor{1..4}``.
+
+    A disc is the geom's footprint in its body's x-y plane: pi a b for an ellipsoid or
+    cylinder with horizontal semi-axes (a, b) (a cylinder: a = b = its radius).
+
+    Raises
+    ------
+    ScenarioError
+        A vehicle lacks a rotor geom, or one is not an ellipsoid or a cylinder.
+    """
+    areas = np.zeros((index.n_vehicles, 4))
+    for row, name in enumerate(index.names):
+        for r in range(4):
+            geom = f"{name}_rotor{r + 1}"
+            g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom)
+            if g < 0:
+                raise ScenarioError(source, f"geom {geom}", "is missing (needed for the rotor power)")
+            size = model.geom_size[g]
+            if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+                areas[row, r] = np.pi * size[0] * size[1]
+            elif model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                areas[row, r] = np.pi * size[0] ** 2
+            else:
+                raise ScenarioError(source, f"geom {geom}", "must be an ellipsoid or a cylinder (the rotor disc)")
+    areas.setflags(write=False)
+    return areas
