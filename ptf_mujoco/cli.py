@@ -225,7 +225,7 @@ def _run(args) -> int:
             f = r.extra["feasibility"]
             verdict = "feasible" if f["feasible"] else "NOT feasible"
             hull = r.extra.get("min_hull_separation")
-            print(f"{r.spec.label}: T_p = {_fmt(r.metrics.tp)} s is {verdict} (reach {_fmt(f['reach_time'])} s, "
+            print(f"{r.spec.label}: T_p = {_fmt(r.metrics.tp)} s is {verdict} (reach {_secs(f['reach_time'])}, "
                   f"predicted settling {_secs(f['predicted_settling'])}); min separation "
                   f"{r.extra['min_separation']:.3f} m between centres, {_fmt(hull, '.3f')} m between hulls; "
                   f"saturated {100 * r.extra['saturation_fraction']:.1f} % of steps")
@@ -277,7 +277,7 @@ def _announce(spec, verdict: dict) -> None:
         return
     tp = verdict.get("tp")
     if verdict["feasible"]:
-        print(f"{spec.label}: before the flight: T_p = {_fmt(tp)} s is feasible (reach {_fmt(verdict['reach_time'])} s, "
+        print(f"{spec.label}: before the flight: T_p = {_fmt(tp)} s is feasible (reach {_secs(verdict['reach_time'])}, "
               f"predicted settling {_secs(verdict['predicted_settling'])})")
     else:
         least = verdict["min_feasible_tp"]
@@ -286,7 +286,7 @@ def _announce(spec, verdict: dict) -> None:
         else:
             least = "none: the preview never settles" if math.isinf(least) else f"{_fmt(least)} s"
         print(f"{spec.label}: before the flight: T_p = {_fmt(tp)} s is NOT feasible from this start (reach "
-              f"{_fmt(verdict['reach_time'])} s, predicted settling {_secs(verdict['predicted_settling'])}); "
+              f"{_secs(verdict['reach_time'])}, predicted settling {_secs(verdict['predicted_settling'])}); "
               f"smallest feasible T_p {least}", file=sys.stderr)
 
 

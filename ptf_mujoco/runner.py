@@ -182,9 +182,13 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: floa
         nominal = preview(t_p)
         return nominal, max(nominal, preview(t_p, SLOW_LAG))
 
+    # The preview has no contacts: only the safety filter keeps the flown vehicles apart.
+    # Without it two thirds of the envelope's starts end in a collision that the preview
+    # cannot foresee, so the verdict does not vouch for such a run at any T_p.
+    guarded = spec.safety == "cbf"
     predicted, worst = bound(tp)
     factor = 1.0 + FEASIBILITY_MARGIN
-    min_tp = max(reach.min_tp, factor * worst)
+    min_tp = max(reach.min_tp, factor * worst) if guarded else math.inf
     if spec.kind == "ptf" and tp is not None and math.isfinite(min_tp) and min_tp > tp:
         # the ptf gains depend on T_p: confirm the candidate with its own preview (a
         # T_p above the requested one only makes the gains smaller, so this is only
@@ -195,13 +199,9 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: floa
     d["predicted_settling"] = predicted
     d["predicted_settling_slow"] = worst
     d["margin"] = FEASIBILITY_MARGIN
-    d["min_feasible_tp"] = float(min_tp) if spec.safety == "cbf" else float("inf")
-    # The preview has no contacts: only the safety filter keeps the flown vehicles apart.
-    # Without it two thirds of the envelope's starts end in a collision that the preview
-    # cannot foresee, so the verdict does not vouch for such a run.
-    d["collision_avoidance"] = spec.safety == "cbf"
-    d["feasible"] = bool(tp is not None and reach.min_tp <= tp and factor * worst <= tp
-                         and d["collision_avoidance"])
+    d["min_feasible_tp"] = float(min_tp)
+    d["collision_avoidance"] = guarded
+    d["feasible"] = bool(guarded and tp is not None and reach.min_tp <= tp and factor * worst <= tp)
     return d
 
 

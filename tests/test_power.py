@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import SCENARIOS
+from ptf_mujoco.api import FlightResult
 from ptf_mujoco.metrics import induced_power, power_summary
+from ptf_mujoco.runner import make_plant, run_controller
 from ptf_mujoco.scenario import load_scenario
 from ptf_mujoco.vehicle import AIR_DENSITY, SwarmIndex, load_model, rotor_disc_areas
 
@@ -43,19 +45,14 @@ def test_hexagon_flight_spends_at_least_the_hover_power():
     # altitude it started at), and T^1.5 is convex: by the power-mean inequality the mean
     # induced power is at least that of hovering, 4 (m g / 4)^1.5 / sqrt(2 rho A). The 2 %
     # allows for the net climb and the vertical drag over the flight.
-    from ptf_mujoco.runner import make_plant, run_controller
-
     sc = load_scenario(SCENARIOS / "hexagon_case1.toml")
     plant = make_plant(sc)
     run = run_controller(sc, sc.controllers[0], plant)
     s = run.summary()["rotor_power"]
-    params = plant.params
-    hover = 4 * (params.mass * params.gravity / 4) ** 1.5 / math.sqrt(2 * AIR_DENSITY * math.pi * 0.13**2)
+    hover = 4 * (plant.params.mass * plant.params.gravity / 4) ** 1.5 / math.sqrt(2 * AIR_DENSITY * math.pi * 0.13**2)
     assert len(s["mean_W"]) == 7
     for mean, peak in zip(s["mean_W"], s["peak_W"]):
         assert mean >= 0.98 * hover
         assert peak >= mean
     assert run.result.extras["rotor_power"].shape == (run.result.t.size, 7)
-    from ptf_mujoco.api import FlightResult
-
     assert FlightResult(run, sc).rotor_power is run.result.extras["rotor_power"]
