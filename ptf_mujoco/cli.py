@@ -329,8 +329,11 @@ def _table(args) -> int:
     head = "| scenario | plant | controller | T_p [s] | settling [s] | max error after T_p [m] " \
            "| RMS error after T_p [m] | energy [m^2/s] |"
     head += "".join(f" max error {a:g}-{b:g} s [m] |" for a, b in windows)
+    vehicles = any(sc.plant == "mujoco" for sc in scenarios)
+    if vehicles:  # what the vehicles spend (momentum theory), and how hard they were pushed
+        head += " status | rotor energy [J/vehicle] | peak rotor power [W] | saturated [% of steps] |"
     print(head)
-    print("|---" * (8 + len(windows)) + "|", flush=True)
+    print("|---" * (8 + len(windows) + 4 * vehicles) + "|", flush=True)
     from tqdm import tqdm
 
     bar = tqdm(total=sum(len(sc.controllers) for sc in scenarios), unit="run", file=sys.stderr,
@@ -349,10 +352,24 @@ def _table(args) -> int:
                 for a, b in windows:
                     sel = (t >= a - 1e-9) & (t < b - 1e-9) if b < t[-1] + 1e-9 else (t >= a - 1e-9)
                     row += f" {_fmt(float(e[sel].max()) if sel.any() else None, '.3f')} |"
+            if vehicles:
+                row += _vehicle_cells(r)
             bar.write(row, file=sys.stdout)
             sys.stdout.flush()
     bar.close()
     return 0
+
+
+def _vehicle_cells(r) -> str:
+    """Table cells of a run on vehicles: status, followers' mean rotor energy and peak power, saturation."""
+    power = r.extra.get("rotor_power")
+    if power is None:  # kinematic plant
+        return " " + r.extra["status"] + " | n/a | n/a | n/a |"
+    energy = power["energy_J"][1:]  # vehicle 0 is the leader
+    energy = sum(energy) / len(energy)
+    peak = max(power["peak_W"][1:])
+    return (f" {r.extra['status']} | {energy:.0f} | {peak:.0f} | "
+            f"{100 * r.extra['saturation_fraction']:.1f} |")
 
 
 def _sweep(args) -> int:

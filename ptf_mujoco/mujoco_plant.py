@@ -126,7 +126,7 @@ class MujocoPlant:
         common = dict(tilt_max=mj.tilt_max, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max)
         self._common = common
         self._kp_pos = np.array(self.design.pos_kp)
-        self.configure(feedforward="none")
+        self.configure(smooth_command=False)
         self.wind, self.drag = build_wind(scenario, n)
         self._force_dist = mj.force_disturbance
         self._loss = scenario.faults.rotor_loss
@@ -217,15 +217,15 @@ class MujocoPlant:
                                          dtype=float)
 
     # ------------------------------------------------------------------ interface
-    def configure(self, *, feedforward: str) -> None:
+    def configure(self, *, smooth_command: bool) -> None:
         """Set up the followers' inner loop for a formation law.
 
-        With a feed-forward of the leader's motion the velocity command is a smooth
-        trajectory with a known acceleration, so the command prefilter (setpoint
-        weight b < 1, which softens steps) would only add lag: the followers then use
-        b = 1 and the acceleration feed-forward instead.
+        ``smooth_command``: the velocity command is a smooth trajectory of its own (a
+        realisation's feed-forward decides this: ``realise.Flown.setpoint_weight_one``),
+        so the command prefilter (setpoint weight b < 1, which softens steps) would only
+        add lag: the followers then use b = 1.
         """
-        b = 1.0 if feedforward == "leader_state" else self.design.vel_setpoint_weight
+        b = 1.0 if smooth_command else self.design.vel_setpoint_weight
         weights = np.full(self.index.n_vehicles, float(b))
         weights[0] = self.design.vel_setpoint_weight  # the leader's position mode
         # One controller for all N + 1 vehicles: the leader's position loop runs here

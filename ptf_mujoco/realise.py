@@ -12,9 +12,11 @@ Two realisations of a "ptf" controller (``realisation`` in the scenario):
   integrators with no disturbance); what is left to the vehicles is tracking, whose
   time the feasibility preview predicts.
 
-Every other built-in kind (fixed_time, tv_prescribed, linear) flies directly. A user
-law (kind "python") flies directly by default, or through the reference realisation
-when it has a ``slope(delta)`` method; it is wrapped in :class:`CheckedLaw`, so that a
+The comparison laws (fixed_time, tv_prescribed, linear) fly through the same two
+realisations, with the same options (feed-forward when direct, smoothing of sgn, the
+safety filter) and, with ``gains = "matched"``, gains designed from the same inner-loop
+model (:mod:`controllers.matched`). A user law (kind "python") flies directly by
+default, or through the reference realisation when it has a ``slope(delta)`` method; it is wrapped in :class:`CheckedLaw`, so that a
 law breaking the protocol ends the run as failed with a message naming it.
 The same :class:`Flown` object serves the run loop and the feasibility preview, so the
 preview flies exactly the command the vehicles get.
@@ -250,19 +252,75 @@ def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: fl
 
 def _law_and_realisation(spec: ControllerSpec, scenario: Scenario, *, dt: float,
                          inner_bandwidth: float | None, accel_max: float | None) -> Flown:
-    topo = scenario.topology
-    if spec.kind == "fixed_time":
-        return Flown(spec.kind, FixedTimeLaw(topo, **spec.params), None, "direct", dict(spec.params))
-    if spec.kind == "tv_prescribed":
-        law = TVPrescribedLaw(topo, eta=spec.params["eta"], t_pre=spec.params["t_pre"], dt=dt)
-        return Flown(spec.kind, law, None, "direct", dict(spec.params))
-    if spec.kind == "linear":
-        return Flown(spec.kind, LinearConsensusLaw(topo, k=spec.params["k"]), None, "direct", dict(spec.params))
+    if spec.kind in BASELINES:
+        return _baseline(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     if spec.kind == "python":
         return _python(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     if spec.realisation == "reference":
         return _reference(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     return _direct(spec, scenario, inner_bandwidth=inner_bandwidth)
+
+
+#: The paper's comparison laws, by kind.
+BASELINES = {"fixed_time": FixedTimeLaw, "tv_prescribed": TVPrescribedLaw, "linear": LinearConsensusLaw}
+
+
+def _slope_at_zero(law) -> float:
+    """d u_i / d delta_i at consensus [1/s] of a baseline law as built."""
+    if isinstance(law, FixedTimeLaw):
+        return float(law.slope_at_zero())
+    return float(law.slope(np.zeros(1))[0]) if isinstance(law, LinearConsensusLaw) else float(law.gain_cap)
+
+
+def reference_band(spec: ControllerSpec, scenario: Scenario) -> float:
+    """The reference layer's lag behind a leader at u0_max near consensus [m] (default settle_tol / 10)."""
+    return spec.reference_band if spec.reference_band is not None else 0.1 * scenario.settle_tol
+
+
+def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwidth: float | None,
+              accel_max: float | None) -> Flown:
+    """A comparison law (fixed_time, tv_prescribed, linear) through the same realisation as the PTF law.
+
+    ``gains = "published"`` flies the spec's gains (fixed_time smoothed where asked, and
+    always on reference states, whose substeps need a bounded slope); ``"matched"``
+    designs them from the vehicle: flown directly, the slope bound within the inner
+    loop's budget (:func:`controllers.matched.slope_budget`); on reference states, the
+    slope at consensus equal to the PTF reference layer's, g u0_max / band.
+    """
+    from controllers.matched import fixed_time_layer, matched_at_zero, matched_gains, slope_budget
+
+    topo = scenario.topology
+    params = dict(spec.params)
+    flown: dict = {"realisation": spec.realisation, "gains": spec.gains}
+    if spec.realisation == "direct":
+        if spec.gains == "matched":
+            budget = slope_budget(topo, inner_bandwidth=inner_bandwidth, separation=spec.separation)
+            params = matched_gains(spec.kind, params, slope_max=budget, speed_max=scenario.mujoco.speed_max)
+            flown.update(slope_budget=budget, separation=spec.separation, inner_bandwidth=inner_bandwidth)
+            if "share" in params:
+                flown["consensus_share"] = params.pop("share")
+        elif spec.kind == "fixed_time" and spec.sign == "tanh":
+            params.update(sign="tanh", boundary_layer=float(spec.boundary_layer))
+    else:
+        slope0 = leader_gain(topo) * max(scenario.u0_max, 1e-3) / reference_band(spec, scenario)
+        if spec.gains == "matched":
+            params = matched_at_zero(spec.kind, params, slope0=slope0)
+        elif spec.kind == "fixed_time":
+            layer = spec.boundary_layer if isinstance(spec.boundary_layer, float) else fixed_time_layer(
+                params["a1"], params["g1"], params["a"] / params["b"], slope0)
+            params.update(sign="tanh", boundary_layer=float(layer))
+        flown["reference_slope"] = float(slope0)
+    if spec.kind == "tv_prescribed":
+        params["dt"] = dt
+    law = BASELINES[spec.kind](topo, **params)
+    params.pop("dt", None)
+    flown.update(params=params, slope_at_zero=_slope_at_zero(law))
+    if spec.realisation == "direct":
+        flown["feedforward"] = spec.feedforward
+        return Flown(spec.kind, law, None, "direct", flown, feedforward=spec.feedforward)
+    tracker, flown["tracking"] = _tracker(spec, law, topo, dt=dt, h_max=dt, inner_bandwidth=inner_bandwidth,
+                                          accel_max=accel_max)
+    return Flown(spec.kind, law, None, "reference", flown, tracker=tracker)
 
 
 def _direct(spec: ControllerSpec, scenario: Scenario, *, inner_bandwidth: float | None) -> Flown:
@@ -272,7 +330,15 @@ def _direct(spec: ControllerSpec, scenario: Scenario, *, inner_bandwidth: float 
     c = design.c if spec.c is None else spec.c
     rho = _rho(scenario)
     bl = spec.boundary_layer
-    if bl == "auto":
+    matched = {}
+    if spec.gains == "matched":  # c and the layer from the slope budget, like the baselines'
+        from controllers.matched import matched_gains, slope_budget
+
+        budget = slope_budget(scenario.topology, inner_bandwidth=inner_bandwidth, separation=spec.separation)
+        g = matched_gains("ptf", {"alpha": alpha}, slope_max=budget, speed_max=scenario.mujoco.speed_max)
+        c, bl = g["c"], g["boundary_layer"]
+        matched = {"gains": "matched", "slope_budget": budget, "consensus_share": g["share"]}
+    elif bl == "auto":
         bl = c * rho * spec.separation / inner_bandwidth
     slope = math.inf if spec.sign == "sgn" else c / bl
     outer = slope * rho
@@ -286,6 +352,7 @@ def _direct(spec: ControllerSpec, scenario: Scenario, *, inner_bandwidth: float 
         "separation_required": spec.separation, "separation_ok": ok,
         "feedforward": spec.feedforward,
         "theorem1": theorem1_conditions(design, c, alpha),
+        **matched,
     }
     return Flown("ptf", law, design, "direct", flown, feedforward=spec.feedforward)
 

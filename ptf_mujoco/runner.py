@@ -233,7 +233,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
         if before_flight is not None:
             before_flight(spec, verdict)
     if hasattr(plant, "configure"):
-        plant.configure(feedforward="leader_state" if flown.setpoint_weight_one else "none")
+        plant.configure(smooth_command=flown.setpoint_weight_one)
     plant.reset()
     dt = plant.dt
     law, design = flown.law, flown.design

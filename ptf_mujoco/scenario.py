@@ -98,6 +98,7 @@ class ControllerSpec:
     safety_distance: float | None = None  # CBF centre distance [m]; None: recommended from the inner loop
     safety_kappa: float | None = None  # CBF rate [1/s]; None: recommended from the inner loop
     safety_vertical_scale: float = 2.0  # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically
+    gains: str = "published"  # "published" (as given) or "matched" (from the inner loop; see controllers.matched)
     law: str | None = None  # "package.module:ClassOrFactory" of a user law (python); ``params`` are its keywords
     law_object: object = field(default=None, compare=False, repr=False)  # a user law object itself (python)
 
@@ -351,13 +352,16 @@ _TOP_KEYS = ("name", "description", "plant", "dimension", "duration", "dt", "sam
              "followers", "controllers", "model", "rates", "vehicle", "force_disturbance", "wind",
              "safety", "inner_loop", "faults")
 _SAFETY_KEYS = ("safety", "safety_distance", "safety_kappa", "safety_vertical_scale")
+_REFERENCE_KEYS = ("reference_band", "track_gain", "brake_fraction")
+# the realisation options every comparison law shares (ptf_mujoco.realise)
+_REALISE_KEYS = ("realisation", "feedforward", "gains", "separation") + _REFERENCE_KEYS + _SAFETY_KEYS
 _CONTROLLER_KEYS = {
     "ptf": ("kind", "label", "tp", "alpha", "gamma", "alpha_root", "sign", "boundary_layer",
             "c", "feedforward", "separation", "realisation", "reference_fraction", "reference_band",
-            "track_gain", "brake_fraction") + _SAFETY_KEYS,
-    "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1") + _SAFETY_KEYS,
-    "tv_prescribed": ("kind", "label", "eta", "t_pre") + _SAFETY_KEYS,
-    "linear": ("kind", "label", "k") + _SAFETY_KEYS,
+            "track_gain", "brake_fraction", "gains") + _SAFETY_KEYS,
+    "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1", "sign", "boundary_layer") + _REALISE_KEYS,
+    "tv_prescribed": ("kind", "label", "eta", "t_pre") + _REALISE_KEYS,
+    "linear": ("kind", "label", "k") + _REALISE_KEYS,
     "python": ("kind", "label", "law", "params", "tp", "realisation", "separation", "track_gain",
                "brake_fraction") + _SAFETY_KEYS,
 }
@@ -536,9 +540,9 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", overrides: dict | No
                 raise top.err(key, "is only used by plant = 'mujoco'")
         for idx, spec in enumerate(controllers):
             if spec.kind == "ptf" and spec.realisation == "direct" and (
-                    spec.boundary_layer == "auto" or spec.feedforward != "none"):
-                raise ScenarioError(file, f"controllers[{idx}]", "boundary_layer = 'auto' and feedforward "
-                                    "need plant = 'mujoco' (they come from the inner loop)")
+                    spec.boundary_layer == "auto" or spec.feedforward != "none" or spec.gains == "matched"):
+                raise ScenarioError(file, f"controllers[{idx}]", "boundary_layer = 'auto', gains = 'matched' "
+                                    "and feedforward need plant = 'mujoco' (they come from the inner loop)")
         mj = None
     law_dt = mj.outer_dt if mj is not None else dt
     if faults.latency:
@@ -712,15 +716,20 @@ def _controllers(top: _Table, file: str, overrides: dict, plant: str) -> tuple[C
                  (("a", 4.0), ("b", 9.0), ("a1", 1.5), ("b1", 9.0), ("g1", 8.0))}
             if not 0 < p["a"] < p["b"]:
                 raise tab.err("a", f"a = {p['a']:g}, b = {p['b']:g}", "0 < a < b")
-            specs.append(ControllerSpec(kind, label, params=p))
+            specs.append(ControllerSpec(kind, label, params=p, **_baseline_options(tab, kind, plant)))
         elif kind == "tv_prescribed":
             p = {"eta": tab.float("eta", 8.0, lo=0.0, lo_open=True),
                  "t_pre": tab.float("t_pre", lo=0.0, lo_open=True)}
-            specs.append(ControllerSpec(kind, label, tp=p["t_pre"], params=p))
+            opts = _baseline_options(tab, kind, plant)
+            # flown directly, t_pre is the law's prescribed time and the metrics' T_p; on
+            # reference states it is the reference layer's, and the scenario's T_p judges
+            tp = p["t_pre"] if opts["realisation"] == "direct" else None
+            specs.append(ControllerSpec(kind, label, tp=tp, params=p, **opts))
         elif kind == "python":
             specs.append(_python_spec(tab, label, overrides))
         else:
-            specs.append(ControllerSpec(kind, label, params={"k": tab.float("k", 2.0, lo=0.0, lo_open=True)}))
+            specs.append(ControllerSpec(kind, label, params={"k": tab.float("k", 2.0, lo=0.0, lo_open=True)},
+                                        **_baseline_options(tab, kind, plant)))
     for idx, entry in enumerate(raw):  # the safety filter: an option of every kind
         tab = _Table(file, f"controllers[{idx}]", entry, tuple(entry))
         mode = tab.str("safety", "cbf" if plant == "mujoco" else "none", choices=("cbf", "none"))
@@ -772,13 +781,24 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
         bl = "auto"
     else:
         bl = tab.float("boundary_layer", required=False, lo=0.0, lo_open=True)
-    if sign == "tanh" and bl is None and tab.data.get("realisation") != "reference":
+    if sign == "tanh" and bl is None and tab.data.get("realisation") != "reference" and \
+            tab.data.get("gains") != "matched":
         raise tab.err("boundary_layer", "missing: sign = 'tanh' needs a boundary layer", "a number > 0 [m] or 'auto'")
     c = tab.float("c", required=False, lo=0.0, lo_open=True)
     ff = tab.str("feedforward", "none", choices=("none", "neighbour_velocity", "leader_state"))
     sep = tab.float("separation", 3.0, lo=0.0, lo_open=True)
     real = tab.str("realisation", "direct", choices=("direct", "reference"))
-    extra = {}
+    gains = tab.str("gains", "published", choices=("published", "matched"))
+    if gains == "matched":
+        if real != "direct":
+            raise tab.err("gains", "'matched' is a direct-realisation option for ptf (the reference layer's "
+                          "gains come from Algorithm 1)", "published")
+        for key in ("c", "boundary_layer"):
+            if tab.has(key):
+                raise tab.err(key, "is set by gains = 'matched' (from the slope budget)", "leave it out")
+        if sign != "tanh":
+            raise tab.err("sign", "gains = 'matched' smooths sgn", "tanh")
+    extra = {"gains": gains}
     if real == "reference":
         if sign != "tanh":
             raise tab.err("sign", f"'{sign}' cannot drive reference states (their Euler substeps need a "
@@ -786,7 +806,7 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
         if ff != "none":
             raise tab.err("feedforward", f"'{ff}' is a direct-realisation option; the reference realisation "
                           "feeds forward its own reference velocity", "none")
-        extra = dict(
+        extra.update(
             reference_fraction=tab.float("reference_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0),
             reference_band=tab.float("reference_band", required=False, lo=0.0, lo_open=True),
             track_gain=tab.float("track_gain", required=False, lo=0.0, lo_open=True),
@@ -799,6 +819,42 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
     return ControllerSpec("ptf", label, tp=tp, alpha=alpha, gamma=gamma, alpha_root=root,
                           sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=sep,
                           realisation=real, **extra)
+
+
+def _baseline_options(tab: _Table, kind: str, plant: str) -> dict:
+    """The realisation options of a comparison law (fixed_time, tv_prescribed, linear)."""
+    real = tab.str("realisation", "direct", choices=("direct", "reference"))
+    gains = tab.str("gains", "published", choices=("published", "matched"))
+    ff = tab.str("feedforward", "none", choices=("none", "neighbour_velocity", "leader_state"))
+    sep = tab.float("separation", 3.0, lo=0.0, lo_open=True)
+    out = dict(realisation=real, gains=gains, feedforward=ff, separation=sep)
+    if kind == "fixed_time":
+        sign = tab.str("sign", "sgn", choices=("sgn", "tanh"))
+        bl = tab.float("boundary_layer", required=False, lo=0.0, lo_open=True)
+        if gains == "matched" and (tab.has("sign") or bl is not None):
+            raise tab.err("boundary_layer" if bl is not None else "sign", "is set by gains = 'matched' (a tanh "
+                          "layer from the slope budget)", "leave it out, or gains = 'published'")
+        if real == "direct" and sign == "tanh" and bl is None and gains == "published":
+            raise tab.err("boundary_layer", "missing: sign = 'tanh' needs a boundary layer", "a number > 0 [m]")
+        if real == "reference" and sign == "sgn" and tab.has("sign"):
+            raise tab.err("sign", "'sgn' cannot drive reference states (their Euler substeps need a bounded "
+                          "slope)", "tanh")
+        out.update(sign="tanh" if real == "reference" or gains == "matched" else sign, boundary_layer=bl)
+    if real == "reference":
+        if ff != "none":
+            raise tab.err("feedforward", f"'{ff}' is a direct-realisation option; the reference realisation "
+                          "feeds forward its own reference velocity", "none")
+        out.update(reference_band=tab.float("reference_band", required=False, lo=0.0, lo_open=True),
+                   track_gain=tab.float("track_gain", required=False, lo=0.0, lo_open=True),
+                   brake_fraction=tab.float("brake_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0))
+    else:
+        for key in _REFERENCE_KEYS:
+            if tab.has(key):
+                raise tab.err(key, "is an option of realisation = 'reference'")
+        if plant != "mujoco" and (gains == "matched" or ff != "none"):
+            key = "gains" if gains == "matched" else "feedforward"
+            raise tab.err(key, "needs plant = 'mujoco' when flown directly (it comes from the inner loop)")
+    return out
 
 
 def _python_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
