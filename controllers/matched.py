@@ -39,7 +39,14 @@ def _grid_ok(shape, lam: float, layer: float, budget: float, speed_max: float) -
     u, du = shape(d, layer)
     inside = lam * u <= speed_max
     inside[0] = True
-    return bool((lam * du[inside]).max() <= budget * (1.0 + 1e-6))
+    steepest = float((lam * du[inside]).max())
+    out = np.flatnonzero(~inside)
+    if out.size:  # the saturation edge itself, where a growing slope is largest
+        j = out[0]
+        edge = brentq(lambda x: lam * shape(np.array([x]), layer)[0][0] - speed_max, d[j - 1], d[j],
+                      xtol=1e-15, rtol=1e-13)
+        steepest = max(steepest, float(lam * shape(np.array([edge]), layer)[1][0]))
+    return steepest <= budget * (1.0 + 1e-9)
 
 
 def _bisect_largest(ok, lo: float, hi: float, *, log: bool) -> float:
@@ -54,19 +61,28 @@ def _bisect_largest(ok, lo: float, hi: float, *, log: bool) -> float:
     return float(lo)
 
 
+#: Share of the largest gain scale a law with a growing slope term is flown at: 0.9 costs
+#: its finite-time terms 10 % of their gain and frees about 7 % of the budget at the
+#: saturation edge (the edge slope scales as lam^(2/3) for eq. 13 with alpha = 1.5 and as
+#: lam^(9/13) for eq. 33 with a/b = 4/9), which the layer needs to keep consensus stiff.
+SCALE_SHARE = 0.9
+
+
 def _scale_and_share(shape, layer_for, budget: float, speed_max: float) -> tuple[float, float, float]:
     """Gain scale lam, consensus share and layer of a law with a growing slope term.
 
-    First the largest lam whose growing term fits the budget up to saturation (with the
-    steep-at-zero terms made negligible, share 1e-3); then, at that lam, the largest
-    share of the budget at consensus for which the total slope still fits.
+    First lam_max, the largest scale whose growing term fits the budget up to saturation
+    (with the steep-at-zero terms made negligible, share 1e-3); the law gets
+    SCALE_SHARE lam_max, which leaves the rest of the budget near saturation to the
+    terms steep at zero, and then the largest share of the budget at consensus for
+    which the total slope still fits.
     """
     def fits(lam, share):
         return _grid_ok(shape, lam, layer_for(lam, share * budget), budget, speed_max)
 
     if not fits(1e-9, 1e-3):
         raise ValueError("no gain scale keeps the slope within the budget")
-    lam = _bisect_largest(lambda x: fits(x, 1e-3), 1e-9, 1e3, log=True)
+    lam = SCALE_SHARE * _bisect_largest(lambda x: fits(x, 1e-3), 1e-9, 1e3, log=True)
     share = _bisect_largest(lambda x: fits(lam, x), 1e-3, 1.0, log=False)
     return lam, share, layer_for(lam, share * budget)
 
@@ -80,11 +96,12 @@ def matched_gains(kind: str, params: dict, *, slope_max: float, speed_max: float
     - ``fixed_time`` (eq. 33) and ``ptf`` (eq. 13): the exponents and the ratios of the
       gains kept, all gains scaled by one factor lambda, the discontinuous terms
       smoothed over a layer (tanh, and the linear core of sig^(1 - a/b)). Their slope
-      grows with the error (sig^alpha, sig^(1 + a/b)): lambda is the largest for which
-      that term's slope stays within slope_max up to where the command saturates; the
-      layer then gives consensus the largest share of slope_max for which the total
-      slope is nowhere above slope_max (both checked on a grid of errors from 1 um to
-      1 km). ``share`` is reported with the gains.
+      grows with the error (sig^alpha, sig^(1 + a/b)): lambda is 0.9 of the largest for
+      which that term's slope stays within slope_max up to where the command saturates
+      (:data:`SCALE_SHARE`); the layer then gives consensus the largest share of
+      slope_max for which the total slope is nowhere above slope_max (checked on a grid
+      of errors from 1 um to 1 km and at the saturation edge). ``share`` is reported
+      with the gains.
 
     Returns the law's keyword arguments, with ``share`` for fixed_time and ptf (pop it
     before building the law); ``{"c", "alpha", "boundary_layer", "share"}`` for ptf.

@@ -51,7 +51,8 @@ _NAME = re.compile(r"[A-Za-z0-9_.-]+")
 #: runs.csv columns before the start positions p{i}_x, p{i}_y, p{i}_z.
 COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "status", "reason", "settling_time",
            "settled_by_tp", "max_error_after_tp", "rms_error_after_tp", "min_separation", "min_hull_separation",
-           "feasible", "predicted_settling", "min_feasible_tp", "energy", "saturation_fraction", "wall_s")
+           "feasible", "predicted_settling", "min_feasible_tp", "energy", "rotor_energy", "saturation_fraction",
+           "wall_s")
 #: Columns that identify a run (the rest are its results).
 KEY_COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults")
 
@@ -458,6 +459,15 @@ def fly(plan: Plan, sample: int, group_index: int) -> list[str]:
     return row_from_summary(plan, sample, g, s, time.perf_counter() - t0)
 
 
+def _rotor_energy(s: dict) -> float | None:
+    """The followers' mean rotor energy [J] of a run on vehicles (vehicle 0 is the leader)."""
+    power = s.get("rotor_power")
+    if not power:
+        return None
+    energy = power["energy_J"][1:]
+    return float(sum(energy) / len(energy))
+
+
 def row_from_summary(plan: Plan, sample: int, g: Group, s: dict, wall: float) -> list[str]:
     feas = s.get("feasibility") or {}
     status = s.get("status", "ok")
@@ -474,7 +484,8 @@ def row_from_summary(plan: Plan, sample: int, g: Group, s: dict, wall: float) ->
         "rms_error_after_tp": s.get("rms_error_after_tp"), "min_separation": s.get("min_separation"),
         "min_hull_separation": s.get("min_hull_separation"), "feasible": s.get("feasible"),
         "predicted_settling": feas.get("predicted_settling"), "min_feasible_tp": feas.get("min_feasible_tp"),
-        "energy": s.get("energy"), "saturation_fraction": s.get("saturation_fraction"), "wall_s": wall,
+        "energy": s.get("energy"), "rotor_energy": _rotor_energy(s),
+        "saturation_fraction": s.get("saturation_fraction"), "wall_s": wall,
     }
     row = [_cell(values[c]) for c in COLUMNS]
     row += [_cell(float(x)) for x in plan.starts[sample].ravel()]
@@ -671,7 +682,16 @@ def group_stats(rows: list[dict]) -> dict:
         "settling_time": _json_inf(quantiles(settling)),
         "max_error_after_tp": quantiles(err),
         "feasible_but_missed": missed,
+        "energy": quantiles(_column(rows, "energy")),  # (1/N) sum_i integral |u_i|^2 dt [m^2/s]
+        "rotor_energy": quantiles(_column(rows, "rotor_energy")),  # [J] per follower
+        "saturation_fraction": quantiles(_column(rows, "saturation_fraction")),
     }
+
+
+def _column(rows: list[dict], key: str) -> list[float]:
+    """The finite numbers of one column (a column older files lack counts as empty)."""
+    vals = (_num(r.get(key, "")) for r in rows)
+    return [x for x in vals if x is not None and math.isfinite(x)]
 
 
 def _worst(rows: list[dict]) -> dict | None:
@@ -774,17 +794,24 @@ def _fly_worst(out: Path, sweep: Sweep, group: Group, sample: int) -> dict:
     return {"sample": sample, "folder": str(folder.relative_to(out)), "recording": rec}
 
 
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f}"
+
+
 def markdown_table(sweep: Sweep, stats: list[dict]) -> str:
     lines = ["| group | runs | settled by T_p (95 % CI) | settling p50 / p90 / max [s] | "
-             "max error after T_p p99 [m] | collisions | feasible but missed |",
-             "|---|---|---|---|---|---|---|"]
+             "max error after T_p p99 [m] | collisions | feasible but missed | command energy p50 [m^2/s] | "
+             "rotor energy p50 [J/vehicle] | saturated p50 [%] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for g, s in zip(sweep.plan.groups, stats):
         f = s["settled_by_tp_fraction"]
         frac = "-" if f["value"] is None else f"{f['value']:.2f} ({f['low']:.2f}-{f['high']:.2f})"
         st = s["settling_time"]
         sett = " / ".join(_fmt(math.inf if st[k] == "inf" else st[k], ".2f") for k in ("p50", "p90", "max"))
         lines.append(f"| {g.label(sweep.varied)} | {s['runs']} | {frac} | {sett} | "
-                     f"{_fmt(s['max_error_after_tp']['p99'], '.3f')} | {s['collisions']} | {s['feasible_but_missed']} |")
+                     f"{_fmt(s['max_error_after_tp']['p99'], '.3f')} | {s['collisions']} | {s['feasible_but_missed']} | "
+                     f"{_fmt(s['energy']['p50'], '.1f')} | {_fmt(s['rotor_energy']['p50'], '.0f')} | "
+                     f"{_pct(s['saturation_fraction']['p50'])} |")
     return "\n".join(lines)
 
 
