@@ -33,7 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from controllers.safety import SafetyFilter  # noqa: E402
+from ptf_controllers.safety import SafetyFilter  # noqa: E402
 
 
 def cpu_model() -> str:

@@ -1,9 +1,9 @@
 """Reference laws the paper compares against (Ren et al., Drones 2025, Example 3),
-plus plain linear consensus. Same call signature as :class:`controllers.ptf.PTFLaw`.
+plus plain linear consensus. Same call signature as :class:`ptf_controllers.ptf.PTFLaw`.
 
 Every law here has ``slope(delta)``, an upper bound on |d u_i / d delta_i| [1/s] per
 entry, which the reference realisation needs for its Euler substeps and the matched
-gain design (:mod:`controllers.matched`) bounds by the inner loop's bandwidth.
+gain design (:mod:`ptf_controllers.matched`) bounds by the inner loop's bandwidth.
 """
 
 from __future__ import annotations

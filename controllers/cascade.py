@@ -30,11 +30,11 @@ import math
 import os
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from controllers.params import VehicleParams
+from ptf_controllers.params import VehicleParams
 
 __all__ = [
     "LoopAnalysis",
@@ -687,6 +687,21 @@ def mix(
 NO_JIT_ENV = "PTF_MUJOCO_NO_JIT"
 
 
+class KernelState(NamedTuple):
+    """A controller's compiled-kernel inputs and state (:meth:`CascadeController.kernel_state`)."""
+
+    kernel: Any  # the module ptf_controllers.cascade_kernel
+    par: np.ndarray  # constants, dt entries set
+    flags: int  # F_LAG / F_HEADING_ZERO as they apply
+    kv: np.ndarray  # (4, M) setpoint weights and heading
+    integrator: np.ndarray
+    prefilter: np.ndarray
+    rotor_estimate: np.ndarray
+    thrust: np.ndarray  # (M, 4) out
+    status: np.ndarray  # (4, M) out
+    out: np.ndarray  # (M, 10) out
+
+
 def _load_kernel() -> Any:
     """The compiled-kernel module, or None when numba is missing or ``NO_JIT_ENV`` is set.
 
@@ -696,7 +711,7 @@ def _load_kernel() -> Any:
     if os.environ.get(NO_JIT_ENV):
         return None
     try:
-        from controllers import cascade_kernel
+        from ptf_controllers import cascade_kernel
     except ImportError:
         return None
     return cascade_kernel
@@ -909,7 +924,7 @@ class CascadeController:
         self._inf = np.full((m, 4), np.inf)
         self._freeze_axes = np.empty((m, 3), dtype=bool)
         # Backend: the compiled kernel where numba is available (same law, same float
-        # operations; see controllers.cascade_kernel), else the numpy code below.
+        # operations; see ptf_controllers.cascade_kernel), else the numpy code below.
         self._kernel = _load_kernel()
         self.backend = "numpy" if self._kernel is None else "numba"
         """``"numba"`` (compiled kernel) or ``"numpy"`` (reference code) runs :meth:`step`."""
@@ -969,6 +984,19 @@ class CascadeController:
             if self._heading_psi == 0.0:
                 flags |= kern.F_HEADING_ZERO
         return self._kpar, flags
+
+    def kernel_state(self, dt: float) -> KernelState | None:
+        """What a compiled caller needs to run this controller's kernel for steps of ``dt`` [s].
+
+        None with the numpy backend. The arrays are the controller's own state (updated
+        in place by the kernel) and fresh output buffers bound to its diagnostics.
+        """
+        if self._kernel is None:
+            return None
+        par, flags = self._kernel_args(dt)
+        thrust, status, out = self._kernel_outputs()
+        return KernelState(self._kernel, par, flags, self._kv, self.integrator, self.prefilter,
+                           self.rotor_estimate, thrust, status, out)
 
     def _kernel_outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fresh output buffers of one or more kernel updates, bound to the diagnostics.

@@ -1,4 +1,4 @@
-"""Compiled (numba) twin of :meth:`controllers.reference.ReferenceTracking.advance` for
+"""Compiled (numba) twin of :meth:`ptf_controllers.reference.ReferenceTracking.advance` for
 the PTF law with tanh smoothing.
 
 The same substep rule and the same expressions as the numpy code, with explicit loops
@@ -13,7 +13,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from .jit_cache import configure as _configure_cache
+
+_configure_cache()  # the on-disk cache goes to a user folder (jit_cache), before any @njit
+
+from numba import njit  # noqa: E402
 
 
 @njit(cache=True)
@@ -60,7 +65,7 @@ def advance_ptf_tanh(H, b, r, p0, c, alpha, phi, h_max, dt):  # pragma: no cover
 
 @njit(cache=True)
 def braking_gain_into(e, k, a, out):  # pragma: no cover - compiled
-    """:func:`controllers.reference.braking_gain` of e (N, n), written into out."""
+    """:func:`ptf_controllers.reference.braking_gain` of e (N, n), written into out."""
     e_lin = a / (k * k)
     for i in range(e.shape[0]):
         s = 0.0

@@ -30,7 +30,7 @@ class SaturatedLinear:
 
     Parameters
     ----------
-    topology : controllers.graph.Topology
+    topology : ptf_controllers.graph.Topology
         The communication graph (a_ij, b_i); the runner passes the scenario's.
     k : float
         Gain [1/s], > 0.

@@ -19,15 +19,23 @@ first use, so ``import ptf_mujoco`` stays cheap (no MuJoCo, rerun or numba).
 (``ptf_mujoco.api.sweep``).
 """
 
+from importlib.resources import files
 from pathlib import Path
 
 __version__ = "0.1.0"
 
-#: Repository root (models/ and scenarios/ live here).
+
+def _data_dir(name: str) -> Path:
+    """A folder of package data (installed inside the package; in a source checkout, its top-level folder)."""
+    return Path(str(files(f"{__name__}.{name}")))
+
+
+#: The vehicle models (models/ of the source tree) and the shipped scenarios (scenarios/).
+MODELS_DIR = _data_dir("models")
+SCENARIOS_DIR = _data_dir("scenarios")
+#: The folder above the package: the source checkout's root in a checkout or editable install.
 ROOT = Path(__file__).resolve().parent.parent
-MODELS_DIR = ROOT / "models"
-SCENARIOS_DIR = ROOT / "scenarios"
-#: Example user laws and the scenarios that fly them.
+#: Example user laws and the scenarios that fly them (source checkout only).
 EXAMPLES_DIR = ROOT / "examples"
 
 #: Public names -> their name in ptf_mujoco.api. ``sweep`` stays the submodule

@@ -14,7 +14,7 @@ all vehicles ("N + 1"), and followers 1..N as rows 0..N-1 where they hold follow
 The law protocol
 ----------------
 A formation law is any object ``law`` with a ``topology`` attribute (a
-:class:`controllers.graph.Topology`, the graph a_ij, b_i it runs on) that is called as::
+:class:`ptf_controllers.graph.Topology`, the graph a_ij, b_i it runs on) that is called as::
 
     u = law(t, p_bar, p0)
 
@@ -48,7 +48,7 @@ On vehicles a law's command goes through the same realisation as the built-in la
 
 - ``realisation = "direct"`` (default): u is the velocity command;
 - ``realisation = "reference"``: the two-layer realisation of
-  :mod:`controllers.reference`; the law then runs on reference states (single
+  :mod:`ptf_controllers.reference`; the law then runs on reference states (single
   integrators) and each vehicle tracks its own. It needs a method ``slope(delta)``
   returning an upper bound on |du_i/ddelta_i| per entry [1/s], the same shape as delta;
 - ``safety``: the collision-avoidance filter (``"cbf"``, the default on vehicles, or
@@ -79,7 +79,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.design import PTFDesign
+from ptf_controllers.design import PTFDesign
 
 from .errors import ScenarioError
 from .runner import ControllerRun
@@ -93,18 +93,10 @@ OVERRIDES = ("tp", "gamma", "alpha", "seed", "duration")
 
 # --------------------------------------------------------------------------- scenarios
 def _scenario_path(path_or_name: str | Path) -> Path:
-    """A file as given, or a bare name (no folder) of a shipped scenario in SCENARIOS_DIR."""
-    from . import SCENARIOS_DIR
+    """A file as given, or the name of a shipped scenario (``scenario.resolve_file``)."""
+    from .scenario import resolve_file
 
-    path = Path(path_or_name)
-    if path.is_file() or path.parent != Path("."):
-        return path
-    shipped = SCENARIOS_DIR / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
-    if shipped.is_file():
-        return shipped
-    names = ", ".join(sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml")))
-    raise ScenarioError(str(path_or_name), "", "no such scenario file, nor a shipped scenario of that name",
-                        f"a TOML file, or one of {names}")
+    return resolve_file(path_or_name)
 
 
 def load_scenario(path_or_name: str | Path, **overrides: Any) -> Scenario:
@@ -356,7 +348,7 @@ def _label_of(law: Any) -> str:
 
 
 def _spec_for(scenario: Scenario, controller: Any, realisation: str | None) -> ControllerSpec:
-    from controllers.graph import Topology
+    from ptf_controllers.graph import Topology
 
     specs = scenario.controllers
     labels = ", ".join(repr(s.label) for s in specs)
@@ -387,7 +379,7 @@ def _spec_for(scenario: Scenario, controller: Any, realisation: str | None) -> C
     topo = getattr(controller, "topology", None)
     if not isinstance(topo, Topology):
         raise ScenarioError(scenario.path, "controller", f"law {label!r} has no 'topology' attribute (a "
-                            "controllers.graph.Topology)", "a law object with law.topology = scenario.topology")
+                            "ptf_controllers.graph.Topology)", "a law object with law.topology = scenario.topology")
     if topo.n_followers != scenario.n_followers:
         raise ScenarioError(scenario.path, "controller", f"law {label!r} runs on a graph of {topo.n_followers} "
                             f"followers, the scenario has {scenario.n_followers}")
@@ -421,7 +413,7 @@ def fly(scenario: Scenario | str | Path, controller: str | int | Callable | None
         ``u = law(t, p_bar, p0)`` with t [s], p_bar (N, 3) measured follower positions
         minus their formation offsets [m], p0 (3,) measured leader position [m],
         returning u (N, 3) [m/s], called every outer-loop period; it must have a
-        ``topology`` attribute (the scenario's :class:`controllers.graph.Topology`). A law
+        ``topology`` attribute (the scenario's :class:`ptf_controllers.graph.Topology`). A law
         object flies as a copy (its own state is not changed), with the plant's default
         safety filter (``"cbf"`` on vehicles), and is judged from the scenario's T_p.
     record : str or Path, optional
@@ -491,7 +483,7 @@ def design(scenario: Scenario | str | Path, *, tp: float | None = None, gamma: f
 
     Returns
     -------
-    controllers.design.PTFDesign
+    ptf_controllers.design.PTFDesign
         c [m/s], both alpha roots of eq. 19, gamma, gamma_max, epsilon [m/s], lambda,
         zeta_max, phi, rho_1, rho_2 and the Corollary 1 bound [s] (``to_dict()`` gives
         the fields of ``ptf-mujoco design --json``).
@@ -501,7 +493,7 @@ def design(scenario: Scenario | str | Path, *, tp: float | None = None, gamma: f
     ScenarioError
         No "ptf" controller, or a gamma or alpha outside the feasible range.
     """
-    from controllers.design import DesignError
+    from ptf_controllers.design import DesignError
 
     from .realise import design_for
 

@@ -1,4 +1,4 @@
-"""Command line: ``ptf-mujoco design | run | table | sweep | vehicle | view``.
+"""Command line: ``ptf-mujoco design | run | table | sweep | scenarios | vehicle | view``.
 
 Errors a user can cause (a bad scenario, an infeasible design) print one line
 ``ptf-mujoco: error: FILE: FIELD: problem (valid: ...)`` and exit with status 2.
@@ -17,6 +17,9 @@ from pathlib import Path
 EXIT_USAGE = 2
 
 
+_SCENARIO_HELP = "scenario TOML file, or the name of a shipped scenario (see `ptf-mujoco scenarios`)"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ptf-mujoco",
@@ -26,7 +29,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     d = sub.add_parser("design", help="Algorithm 1: PTF gains for a scenario's topology and bounds")
-    d.add_argument("scenario", type=Path, help="scenario TOML file")
+    d.add_argument("scenario", type=Path, help=_SCENARIO_HELP)
     g = d.add_mutually_exclusive_group()
     g.add_argument("--gamma", type=float, help="design parameter gamma in (0, gamma_max]")
     g.add_argument("--alpha", type=float, help="exponent alpha > 1 (gamma follows from eq. 19)")
@@ -34,20 +37,21 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
     r = sub.add_parser("run", help="run every controller of a scenario and write DIR/summary.json")
-    r.add_argument("scenario", type=Path, help="scenario TOML file")
+    r.add_argument("scenario", type=Path, help=_SCENARIO_HELP)
     r.add_argument("--out", type=Path, help="output folder (default: out/<scenario name>)")
     r.add_argument("--no-rrd", action="store_true", help="do not write the rerun recording DIR/trace.rrd")
     r.add_argument("--seed", type=_seed, help="replace the scenario's seed, an integer >= 0 (all randomness derives from it)")
     r.add_argument("--force", action="store_true", help="overwrite results already in the output folder")
 
     t = sub.add_parser("table", help="run scenarios (no recording) and print a markdown results table")
-    t.add_argument("scenarios", nargs="+", type=Path, help="scenario TOML files")
+    t.add_argument("scenarios", nargs="+", type=Path, help="scenario TOML files or shipped scenario names")
     t.add_argument("--windows", type=_windows, metavar="T0,T1,...",
                    help="also give max_i |xi_i| over each window [T0, T1), [T1, T2), ... [s]")
 
     s = sub.add_parser("sweep", help="fly a base scenario from many random starts over a grid of variants "
                        "(Monte-Carlo envelope; see docs/sweep.md)")
-    s.add_argument("sweep", type=Path, help="sweep TOML file")
+    s.add_argument("sweep", type=Path, help="sweep TOML file, or the name of a shipped sweep "
+                   "(see `ptf-mujoco scenarios`)")
     s.add_argument("--out", type=Path, help="output folder (default: out/sweeps/<sweep name>)")
     s.add_argument("--workers", type=_positive, help="parallel runs (default: the CPUs available)")
     s.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -56,6 +60,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--samples", type=_positive, help="replace the sweep file's number of starts per group")
     s.add_argument("--resume", action="store_true", help="fly only the runs missing from DIR/runs.csv")
     s.add_argument("--force", action="store_true", help="delete the results already in the output folder")
+
+    sub.add_parser("scenarios", help="list the shipped scenarios and sweeps (run them by name)")
 
     w = sub.add_parser("view", help="open a recording in the rerun viewer")
     w.add_argument("recording", type=Path, help=".rrd file written by `run`")
@@ -107,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         commands = {"design": _design, "run": _run, "vehicle": _vehicle, "table": _table, "view": _view,
-                    "sweep": _sweep}
+                    "sweep": _sweep, "scenarios": _scenarios}
         return commands[args.command](args)
     except PTFError as exc:
         print(f"ptf-mujoco: error: {exc}", file=sys.stderr)
@@ -115,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ptf-mujoco: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (``ptf-mujoco scenarios | head``): stop quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 def _overrides(args) -> dict:
@@ -377,6 +388,27 @@ def _sweep(args) -> int:
 
     return run_sweep(args.sweep, out=args.out, workers=args.workers, backend=args.backend, address=args.address,
                      samples=args.samples, resume=args.resume, force=args.force)
+
+
+def _scenarios(args) -> int:
+    """The shipped scenarios and sweeps, by the names `run`, `table` and `sweep` accept."""
+    from . import SCENARIOS_DIR
+    from .scenario import load_scenario, shipped_files, tomllib
+    from .sweep import load_sweep
+
+    print("scenarios (ptf-mujoco run NAME):")
+    for f in shipped_files():
+        sc = load_scenario(f)
+        name = f.relative_to(SCENARIOS_DIR).with_suffix("").as_posix()
+        print(f"  {name:<28} {sc.plant:<9} {len(sc.controllers)} controller(s)  {sc.description}")
+    print("sweeps (ptf-mujoco sweep NAME):")
+    for f in shipped_files("sweeps"):
+        if "base" not in tomllib.loads(f.read_text(encoding="utf-8")):
+            continue  # a base scenario kept beside the sweeps that use it
+        sw = load_sweep(f)
+        print(f"  {f.stem:<28} {len(sw.plan.groups)} group(s) x {sw.plan.samples} starts  {sw.description}")
+    print(f"(files in {SCENARIOS_DIR})")
+    return 0
 
 
 def _view(args) -> int:

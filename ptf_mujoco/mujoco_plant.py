@@ -35,7 +35,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from controllers.cascade import CascadeController, quat_to_rotmat
+from ptf_controllers.cascade import CascadeController, quat_to_rotmat
 
 from .errors import CollisionError, SimulationError
 from .scenario import Scenario
@@ -59,7 +59,7 @@ def inner_loop_design(params, sample_time: float, options: dict | None = None):
            tuple(params.yaw_coeff), params.thrust_min, params.thrust_max, params.motor_tau, sample_time,
            tuple(sorted(options.items())))
     if key not in _DESIGN_CACHE:
-        from controllers.cascade import design_inner_loop  # python-control is imported here
+        from ptf_controllers.cascade import design_inner_loop  # python-control is imported here
 
         _DESIGN_CACHE[key] = design_inner_loop(params, sample_time=sample_time, **options)
     return _DESIGN_CACHE[key]
@@ -306,14 +306,15 @@ class MujocoPlant:
         It needs the numba backend of the controller and the view layout of
         :meth:`_bind_views` (state, controls and applied forces).
         """
-        kern = getattr(self.ctrl, "_kernel", None)
-        if kern is None or self._state_views is None or self._ctrl_view is None:
+        if self.ctrl.backend != "numba" or self._state_views is None or self._ctrl_view is None:
             return None
         if self._xfrc_view is None:
             return None
         if self._ref_p.shape != (self.REFERENCE_BLOCK, 3):
             return None
-        return kern.plant_inner_step
+        from .plant_kernel import plant_inner_step
+
+        return plant_inner_step
 
     def step(self, u: np.ndarray, acc_ff: np.ndarray | None = None) -> None:
         """Advance one outer-loop interval with follower velocity commands u (N, 3) [m/s].
@@ -369,7 +370,7 @@ class MujocoPlant:
 
         The same operations as the loop of :meth:`step`: the leader's command, the
         controller update, the rotor loss, the controls, the drag and the force
-        disturbance are done by ``inner`` (``controllers.cascade_kernel.plant_inner_step``)
+        disturbance are done by ``inner`` (:func:`ptf_mujoco.plant_kernel.plant_inner_step`)
         on MuJoCo's buffers; the wind field's air velocity (when there is wind) and
         ``mj_step`` stay here.
         """
@@ -381,10 +382,10 @@ class MujocoPlant:
         else:
             aff[1:] = acc_ff
         inner_dt, n_physics, dt = self.inner_dt, self.n_physics, self.scenario.dt
-        par, flags = ctrl._kernel_args(inner_dt)
-        flags |= ctrl._kernel.F_ACC_FF
-        thrust, status, out = ctrl._kernel_outputs()
-        kv, integ, pref, est = ctrl._kv, ctrl.integrator, ctrl.prefilter, ctrl.rotor_estimate
+        ks = ctrl.kernel_state(inner_dt)
+        par, flags = ks.par, ks.flags | ks.kernel.F_ACC_FF
+        thrust, status, out = ks.thrust, ks.status, ks.out
+        kv, integ, pref, est = ks.kv, ks.integrator, ks.prefilter, ks.rotor_estimate
         qpos, qvel = self._qpos_view, self._qvel_view
         ctrl_view, loss, cmdff = self._ctrl_view, self._loss_row, self._cmdff
         wind, air, drag = self.wind, self._air, self._drag_coeffs

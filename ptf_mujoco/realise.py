@@ -5,7 +5,7 @@ Two realisations of a "ptf" controller (``realisation`` in the scenario):
 - ``"direct"``: the law's output is the velocity command, u = law(t, p_bar, p_0), with
   the options of earlier versions (``c`` override, tanh with ``boundary_layer``,
   ``feedforward``). On the kinematic plant this is exactly the paper's closed loop.
-- ``"reference"``: the two-layer realisation of :mod:`controllers.reference`. The law
+- ``"reference"``: the two-layer realisation of :mod:`ptf_controllers.reference`. The law
   runs, with Algorithm 1's gains for T_r = ``reference_fraction`` T_p, on reference
   states exchanged over the graph; each vehicle tracks its own reference within its
   braking envelope. Theorem 1 holds for the references as proved (they are single
@@ -15,7 +15,7 @@ Two realisations of a "ptf" controller (``realisation`` in the scenario):
 The comparison laws (fixed_time, tv_prescribed, linear) fly through the same two
 realisations, with the same options (feed-forward when direct, smoothing of sgn, the
 safety filter) and, with ``gains = "matched"``, gains designed from the same inner-loop
-model (:mod:`controllers.matched`). A user law (kind "python") flies directly by
+model (:mod:`ptf_controllers.matched`). A user law (kind "python") flies directly by
 default, or through the reference realisation when it has a ``slope(delta)`` method; it is wrapped in :class:`CheckedLaw`, so that a
 law breaking the protocol ends the run as failed with a message naming it.
 The same :class:`Flown` object serves the run loop and the feasibility preview, so the
@@ -31,10 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
-from controllers.design import PTFDesign, design_ptf
-from controllers.ptf import PTFLaw, neighbour_velocity_feedforward
-from controllers.reference import ReferenceTracking
+from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
+from ptf_controllers.design import PTFDesign, design_ptf
+from ptf_controllers.ptf import PTFLaw, neighbour_velocity_feedforward
+from ptf_controllers.reference import ReferenceTracking
 
 from .errors import SimulationError
 from .scenario import ControllerSpec, Scenario, build_python_law
@@ -154,7 +154,7 @@ class Flown:
     flown: dict  # gains and conditions that actually hold (for the summary)
     feedforward: str = "none"  # direct realisation only
     tracker: ReferenceTracking | None = None
-    safety: object | None = None  # a controllers.safety.SafetyFilter, or None
+    safety: object | None = None  # a ptf_controllers.safety.SafetyFilter, or None
     offsets: np.ndarray | None = None  # (N, n) formation offsets, for the filter's positions
 
     @property
@@ -206,7 +206,7 @@ def _kernel_for(law):
     if not (isinstance(law, PTFLaw) and law.sign == "tanh") or os.environ.get("PTF_MUJOCO_NO_JIT"):
         return None
     try:
-        from controllers.reference_kernel import advance_ptf_tanh
+        from ptf_controllers.reference_kernel import advance_ptf_tanh
     except ImportError:
         return None
     return advance_ptf_tanh
@@ -229,8 +229,8 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
 
 
 def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: float | None):
-    """The CBF filter of a spec, sized from the inner loop (controllers.safety's rules)."""
-    from controllers.safety import SafetyFilter, recommended_distance, recommended_kappa
+    """The CBF filter of a spec, sized from the inner loop (ptf_controllers.safety's rules)."""
+    from ptf_controllers.safety import SafetyFilter, recommended_distance, recommended_kappa
 
     if scenario.dimension != 3:
         from .errors import ScenarioError
@@ -284,10 +284,10 @@ def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_band
     ``gains = "published"`` flies the spec's gains (fixed_time smoothed where asked, and
     always on reference states, whose substeps need a bounded slope); ``"matched"``
     designs them from the vehicle: flown directly, the slope bound within the inner
-    loop's budget (:func:`controllers.matched.slope_budget`); on reference states, the
+    loop's budget (:func:`ptf_controllers.matched.slope_budget`); on reference states, the
     slope at consensus equal to the PTF reference layer's, g u0_max / band.
     """
-    from controllers.matched import fixed_time_layer, matched_at_zero, matched_gains, slope_budget
+    from ptf_controllers.matched import fixed_time_layer, matched_at_zero, matched_gains, slope_budget
 
     topo = scenario.topology
     params = dict(spec.params)
@@ -332,7 +332,7 @@ def _direct(spec: ControllerSpec, scenario: Scenario, *, inner_bandwidth: float 
     bl = spec.boundary_layer
     matched = {}
     if spec.gains == "matched":  # c and the layer from the slope budget, like the baselines'
-        from controllers.matched import matched_gains, slope_budget
+        from ptf_controllers.matched import matched_gains, slope_budget
 
         budget = slope_budget(scenario.topology, inner_bandwidth=inner_bandwidth, separation=spec.separation)
         g = matched_gains("ptf", {"alpha": alpha}, slope_max=budget, speed_max=scenario.mujoco.speed_max)

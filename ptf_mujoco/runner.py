@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.design import PTFDesign
+from ptf_controllers.design import PTFDesign
 
 from .errors import SimulationError
 from .metrics import Metrics, compute_metrics, induced_power, min_separation, power_summary

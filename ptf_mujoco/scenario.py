@@ -24,8 +24,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from controllers.design import ALPHA_MAX, DesignError, design_ptf
-from controllers.graph import Topology, TopologyError
+from ptf_controllers.design import ALPHA_MAX, DesignError, design_ptf
+from ptf_controllers.graph import Topology, TopologyError
 
 from .errors import ScenarioError
 
@@ -94,11 +94,11 @@ class ControllerSpec:
     reference_band: float | None = None  # reference lag behind a leader at u0_max [m]; None: settle_tol / 10
     track_gain: float | None = None  # tracking slope [1/s]; None: inner bandwidth / separation
     brake_fraction: float = 0.5  # share of g tan(tilt_max) the tracking law plans to brake with
-    safety: str = "none"  # "cbf": collision-avoidance filter on the commands (controllers.safety), or "none"
+    safety: str = "none"  # "cbf": collision-avoidance filter on the commands (ptf_controllers.safety), or "none"
     safety_distance: float | None = None  # CBF centre distance [m]; None: recommended from the inner loop
     safety_kappa: float | None = None  # CBF rate [1/s]; None: recommended from the inner loop
     safety_vertical_scale: float = 2.0  # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically
-    gains: str = "published"  # "published" (as given) or "matched" (from the inner loop; see controllers.matched)
+    gains: str = "published"  # "published" (as given) or "matched" (from the inner loop; see ptf_controllers.matched)
     law: str | None = None  # "package.module:ClassOrFactory" of a user law (python); ``params`` are its keywords
     law_object: object = field(default=None, compare=False, repr=False)  # a user law object itself (python)
 
@@ -216,7 +216,7 @@ class MujocoSpec:
     tilt_max: float  # tilt limit [rad]
     force_disturbance: Sinusoid  # force on every follower [N], world frame
     wind: WindSpec
-    inner_loop: dict  # keyword options of controllers.cascade.design_inner_loop (vel_wn, att_wn, ...)
+    inner_loop: dict  # keyword options of ptf_controllers.cascade.design_inner_loop (vel_wn, att_wn, ...)
     altitude_min: float  # below this a vehicle counts as crashed [m]
     bound: float  # a vehicle farther than this from the leader counts as lost [m]
 
@@ -367,13 +367,48 @@ _CONTROLLER_KEYS = {
 }
 
 
+def shipped_files(folder: str = "") -> list[Path]:
+    """The shipped scenario files (``folder = "sweeps"``: sweep files), sorted by name."""
+    from . import SCENARIOS_DIR
+
+    base = SCENARIOS_DIR / folder
+    if folder:
+        return sorted(base.glob("*.toml"))
+    return sorted([*base.glob("*.toml"), *base.glob("faults/*.toml")])
+
+
+def resolve_file(path_or_name: str | Path, *, folder: str = "", what: str = "scenario") -> Path:
+    """A file as given, or the name of a shipped one: ``hexagon_case1``, ``faults/rotor_loss``
+    (``folder = "sweeps"``: ``hexagon_envelope``), with or without ``.toml``.
+
+    Raises
+    ------
+    ScenarioError
+        Neither exists: one line listing the shipped names.
+    """
+    from . import SCENARIOS_DIR
+
+    path = Path(path_or_name)
+    if path.is_file():
+        return path
+    if not path.is_absolute():
+        name = path if path.suffix == ".toml" else path.with_name(path.name + ".toml")
+        shipped = SCENARIOS_DIR / folder / name
+        if shipped.is_file():
+            return shipped
+    root = SCENARIOS_DIR / folder
+    names = ", ".join(f.relative_to(root).with_suffix("").as_posix() for f in shipped_files(folder))
+    raise ScenarioError(str(path_or_name), "", f"no such {what} file, nor a shipped {what} of that name",
+                        f"a TOML file, or one of {names}")
+
+
 def load_scenario(path: str | Path, *, overrides: dict | None = None, seed: int | None = None) -> Scenario:
     """Read and validate a scenario file.
 
     Parameters
     ----------
     path : str or Path
-        A TOML file.
+        A TOML file, or the name of a shipped scenario (:func:`resolve_file`).
     overrides : dict, optional
         Values that replace those of every "ptf" controller: ``tp``, ``gamma``, ``alpha``
         (``tp`` also replaces that of every "python" controller).
@@ -385,7 +420,7 @@ def load_scenario(path: str | Path, *, overrides: dict | None = None, seed: int 
     ScenarioError
         One line naming the file, the field and the valid range.
     """
-    path = Path(path)
+    path = resolve_file(path)
     file = str(path)
     origin: dict[str, str] = {}
     data = _read_toml(path, chain=(), origin=origin)
@@ -589,13 +624,15 @@ def _hexagon(form: _Table, n_f: int, n: int) -> np.ndarray:
 
 
 def _mujoco_spec(top: _Table, file: str, dt: float) -> MujocoSpec:
-    from . import ROOT  # repository root; models/ lives there
+    from . import MODELS_DIR
 
     model = top.str("model", "models/quad_swarm.xml")
     mpath = Path(model)
     if not mpath.is_absolute():
+        # beside the scenario file; else "models/NAME" is a shipped model (package data)
         beside = Path(file).parent / mpath
-        mpath = beside if beside.exists() else ROOT / mpath
+        shipped = MODELS_DIR.joinpath(*mpath.parts[1:]) if mpath.parts[0] == "models" else beside
+        mpath = beside if beside.exists() else shipped
     if not mpath.is_file():
         raise top.err("model", f"file '{model}' not found", "an MJCF file")
     rates = top.table("rates", ("inner_dt", "outer_dt"), required=False) or _Table(file, "rates", {}, ())

@@ -165,12 +165,10 @@ def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
         One line naming the file and the field (the sweep file, or the base or fault
         scenario that holds the bad value).
     """
-    from .scenario import _Table, load_scenario, tomllib
+    from .scenario import _Table, load_scenario, resolve_file, tomllib
 
-    path = Path(path)
+    path = resolve_file(path, folder="sweeps", what="sweep")
     file = str(path)
-    if not path.is_file():
-        raise ScenarioError(file, "", "no such sweep file")
     try:
         text = path.read_bytes()
         data = tomllib.loads(text.decode("utf-8"))

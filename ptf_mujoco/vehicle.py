@@ -20,7 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from controllers.params import VehicleParams
+from ptf_controllers.params import VehicleParams
 from ptf_mujoco import MODELS_DIR
 from ptf_mujoco.errors import ScenarioError
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.params import VehicleParams
+from ptf_controllers.params import VehicleParams
 
 
 def _vec(a: np.ndarray, fmt: str = ".4g") -> str:
@@ -62,7 +62,7 @@ def report(
 ) -> str:
     """Vehicle parameters and inner-loop design of a swarm model, as text.
 
-    The inner loop is designed with :func:`controllers.cascade.design_inner_loop`.
+    The inner loop is designed with :func:`ptf_controllers.cascade.design_inner_loop`.
 
     Parameters
     ----------
@@ -84,7 +84,7 @@ def report(
     ScenarioError
         The model is missing, does not compile or breaks a vehicle assumption.
     """
-    from controllers.cascade import design_inner_loop
+    from ptf_controllers.cascade import design_inner_loop
     from ptf_mujoco.vehicle import DEFAULT_MODEL, load_model, swarm_params
 
     path = Path(DEFAULT_MODEL if model_path is None else model_path)

@@ -30,7 +30,7 @@ X2 = dict(
 
 @pytest.fixture
 def paper_topology():
-    from controllers.graph import Topology
+    from ptf_controllers.graph import Topology
 
     return Topology.from_laplacian(PAPER_L, PAPER_B)
 

@@ -275,7 +275,7 @@ def test_user_law_flies_exactly_like_the_builtin_linear_law(tmp_path):
             self.topology, self.k = topology, k
 
         def __call__(self, t, p_bar, p0):
-            from controllers.ptf import local_error
+            from ptf_controllers.ptf import local_error
 
             return -self.k * local_error(self.topology, p_bar, p0)
 

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from controllers.cascade import (
+from ptf_controllers.cascade import (
     LOOP_NAMES,
     CascadeController,
     InnerLoopDesign,
@@ -17,7 +17,7 @@ from controllers.cascade import (
     mix,
     quat_to_rotmat,
 )
-from controllers.params import VehicleParams
+from ptf_controllers.params import VehicleParams
 
 from conftest import X2  # noqa: E402  (the X2-class vehicle, typed in: no MuJoCo needed)
 TILT_MAX = math.radians(35.0)
@@ -144,7 +144,7 @@ def test_design_refuses_a_damping_ratio_that_pole_placement_cannot_assign(
 
 def test_the_control_law_module_imports_neither_the_simulator_nor_python_control():
     code = (
-        "import sys, controllers.cascade; "
+        "import sys, ptf_controllers.cascade; "
         "bad = [m for m in ('mujoco', 'rerun', 'control', 'ptf_mujoco') if m in sys.modules]; "
         "assert not bad, bad"
     )

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.cascade import NO_JIT_ENV, CascadeController, design_inner_loop
-from controllers.params import VehicleParams
+from ptf_controllers.cascade import NO_JIT_ENV, CascadeController, design_inner_loop
+from ptf_controllers.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parent.parent
 from conftest import X2  # noqa: E402  (the X2-class vehicle, typed in: no MuJoCo needed)
@@ -149,8 +149,8 @@ def test_backend_attribute_names_the_path_that_runs(setup, monkeypatch):
 
 def test_environment_variable_selects_numpy_in_a_fresh_process():
     code = (
-        "from controllers.cascade import CascadeController, design_inner_loop\n"
-        "from controllers.params import VehicleParams\n"
+        "from ptf_controllers.cascade import CascadeController, design_inner_loop\n"
+        "from ptf_controllers.params import VehicleParams\n"
         f"p = VehicleParams(**{X2!r}, motor_tau=0.02)\n"
         "c = CascadeController(design_inner_loop(p), p, n_vehicles=3)\n"
         "import sys\n"
@@ -163,19 +163,19 @@ def test_environment_variable_selects_numpy_in_a_fresh_process():
 
 
 def test_importing_the_controller_module_does_not_import_numba():
-    code = "import sys, controllers.cascade; print('numba' in sys.modules)"
+    code = "import sys, ptf_controllers.cascade; print('numba' in sys.modules)"
     env = {k: v for k, v in os.environ.items() if k != NO_JIT_ENV}
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                          text=True, check=True)
     assert out.stdout.strip() == "False"
 
 
-# ---- drag in the compiled plant step ------------------------------------------------------
+# ---- the plant's compiled step (ptf_mujoco.plant_kernel) ------------------------------------------------------
 
 
 def _drag_reference(air, qpos, qvel, linear, quadratic):
     """The numpy drag: ptf_mujoco.wind.DragModel along the body axes of each row."""
-    from controllers.cascade import quat_to_rotmat
+    from ptf_controllers.cascade import quat_to_rotmat
     from ptf_mujoco.wind import DragModel
 
     drag = DragModel(linear=linear, quadratic=quadratic)
@@ -186,7 +186,7 @@ def _drag_reference(air, qpos, qvel, linear, quadratic):
 @pytest.mark.parametrize("still", [True, False], ids=["still_air", "wind"])
 def test_compiled_drag_matches_the_numpy_drag_model(m, still):
     pytest.importorskip("numba")
-    from controllers import cascade_kernel as kern
+    from ptf_mujoco import plant_kernel as kern
     from ptf_mujoco.wind import X2_LINEAR_DRAG, X2_QUADRATIC_DRAG
 
     rng = np.random.default_rng(7 * m + still)
@@ -215,7 +215,7 @@ def test_plant_inner_step_writes_drag_plus_the_followers_force_disturbance(setup
     params, design = setup
     m = 7
     fast, _ = _pair(params, design, m, monkeypatch)
-    kern = fast._kernel
+    from ptf_mujoco.plant_kernel import plant_inner_step
     rng = np.random.default_rng(11)
     pos, vel, quat, omega = _random_state(rng, m, 2.0)
     qpos, qvel = np.hstack([pos, quat]), np.hstack([vel, omega])
@@ -226,13 +226,13 @@ def test_plant_inner_step_writes_drag_plus_the_followers_force_disturbance(setup
     force = np.ascontiguousarray(rng.normal(size=(blocks, 3)))
     k = 5
     for rows in (force, np.zeros((0, 3))):
-        par, flags = fast._kernel_args(0.002)
-        thrust, status, out = fast._kernel_outputs()
+        ks = fast.kernel_state(0.002)
+        thrust = ks.thrust
         xfrc = np.full((m, 3), np.nan)
         ctrl = np.zeros((m, 4))
-        kern.plant_inner_step(par, fast._kv, qpos, qvel, np.zeros((2, m, 3)), ref, k, flags | kern.F_ACC_FF,
-                              0.002, fast.integrator, fast.prefilter, fast.rotor_estimate, thrust, status, out,
-                              np.zeros(m), ctrl, np.array([np.inf, 0.0, 0.0, 1.0]), 0.0, xfrc, rows, air, drag)
+        plant_inner_step(ks.par, ks.kv, qpos, qvel, np.zeros((2, m, 3)), ref, k, ks.flags | ks.kernel.F_ACC_FF,
+                         0.002, ks.integrator, ks.prefilter, ks.rotor_estimate, thrust, ks.status, ks.out,
+                         np.zeros(m), ctrl, np.array([np.inf, 0.0, 0.0, 1.0]), 0.0, xfrc, rows, air, drag)
         expected = _drag_reference(air, qpos, qvel, drag[0], drag[1])
         if rows.shape[0]:
             expected[1:] += rows[k]  # the leader (row 0) gets drag only

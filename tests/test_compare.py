@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_B, PAPER_L, SCENARIOS, X2
-from controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw, sig_core
-from controllers.graph import Topology
-from controllers.matched import fixed_time_layer, matched_at_zero, matched_gains, slope_budget, spectral_radius
-from controllers.ptf import PTFLaw
+from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw, sig_core
+from ptf_controllers.graph import Topology
+from ptf_controllers.matched import fixed_time_layer, matched_at_zero, matched_gains, slope_budget, spectral_radius
+from ptf_controllers.ptf import PTFLaw
 
 ROUND = 1e-12  # a few ulps of the arithmetic
 PUBLISHED_FT = dict(a=4.0, b=9.0, a1=1.5, b1=9.0, g1=8.0)  # eq. 33's gains in the paper's Example 3

@@ -14,7 +14,8 @@ per step, and the followers that measure it; the closed loop keeps it near 1e-14
 
 The file was last regenerated when the flown law changed on purpose: the two-layer
 realisation with its safety filter, drag in still air, and contacts between vehicles.
-Both backends reproduce it (run this file with and without ``PTF_MUJOCO_NO_JIT=1``).
+Both backends reproduce it: the test runs each case with the compiled backend and with
+the numpy reference (``PTF_MUJOCO_NO_JIT=1``).
 
 Regenerate the file -- only when a change is *meant* to alter the trajectories -- with::
 
@@ -35,8 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-SCENARIOS = ROOT / "scenarios"
+from conftest import SCENARIOS  # noqa: E402
 #: The golden file.
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden_mujoco.npz"
 #: Case name -> scenario file (relative to ``scenarios/``), duration [s], extra changes.
@@ -86,8 +86,20 @@ def golden() -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
 @pytest.mark.parametrize("name", list(CASES))
-def test_reproduces_golden_trajectories(golden, name):
+def test_reproduces_golden_trajectories(golden, name, backend, monkeypatch):
+    """Both inner-loop backends, the compiled twin that flies by default and the numpy
+    reference (``PTF_MUJOCO_NO_JIT=1``), reproduce the golden file."""
+    from ptf_controllers.cascade import NO_JIT_ENV
+    from ptf_mujoco.runner import make_plant
+
+    if backend == "numba":
+        pytest.importorskip("numba")
+        monkeypatch.delenv(NO_JIT_ENV, raising=False)
+    else:
+        monkeypatch.setenv(NO_JIT_ENV, "1")
+    assert make_plant(golden_scenario(name)).ctrl.backend == backend  # the backend that flies
     got = golden_arrays(name)
     for key, value in got.items():
         assert key in golden, f"{key} missing from {GOLDEN.name}; regenerate it"

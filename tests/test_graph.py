@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from controllers.graph import Topology, TopologyError
+from ptf_controllers.graph import Topology, TopologyError
 from conftest import PAPER_B, PAPER_L
 
 

@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pytest
 
-from controllers.design import design_ptf
-from controllers.graph import Topology
-from controllers.ptf import PTFLaw
-from controllers.reference import ReferenceTracking, braking_gain
+from ptf_controllers.design import design_ptf
+from ptf_controllers.graph import Topology
+from ptf_controllers.ptf import PTFLaw
+from ptf_controllers.reference import ReferenceTracking, braking_gain
 
 from conftest import PAPER_B, PAPER_L
 
@@ -120,7 +120,7 @@ def test_reference_lag_behind_a_constant_velocity_leader_matches_the_linearised_
 
 def test_compiled_reference_step_equals_the_numpy_code():
     pytest.importorskip("numba")
-    from controllers.reference_kernel import advance_ptf_tanh
+    from ptf_controllers.reference_kernel import advance_ptf_tanh
 
     for name in ("base", "path"):
         topo = GRAPHS[name]

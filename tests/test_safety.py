@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.safety import (
+from ptf_controllers.safety import (
     HULL_DIAMETER,
     SafetyFilter,
     recommended_distance,

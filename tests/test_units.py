@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_B, PAPER_L, SCENARIOS
-from controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
-from controllers.design import alpha_roots, design_ptf, gamma_max, gamma_of_alpha
-from controllers.graph import Topology
-from controllers.ptf import PTFLaw, local_error, neighbour_velocity_feedforward, sig
+from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
+from ptf_controllers.design import alpha_roots, design_ptf, gamma_max, gamma_of_alpha
+from ptf_controllers.graph import Topology
+from ptf_controllers.ptf import PTFLaw, local_error, neighbour_velocity_feedforward, sig
 from ptf_mujoco.feasibility import check_feasibility, reach_distance
 from ptf_mujoco.metrics import compute_metrics, min_separation, sampling_band, settling_time
 from ptf_mujoco.result import RunResult
@@ -37,7 +37,7 @@ def chain():
 
 
 def _eq19(alpha: float, n: int, zeta_max: float) -> float:
-    """Eq. 19 written out independently of controllers.design."""
+    """Eq. 19 written out independently of ptf_controllers.design."""
     K = 2.0 * n * zeta_max
     b1 = n * K ** (-2.0 * alpha / (alpha + 1.0))
     return 2.0 * (alpha - 1.0) * b1 / (2.0 * (alpha - 1.0) * b1 + alpha + 1.0)
@@ -129,7 +129,7 @@ def test_sampling_band_of_a_one_follower_graph_matches_the_hand_computation():
     assert band == pytest.approx(math.sqrt(3) * 0.045, rel=ROUND)
 
 
-# ============================================================================ 2. controllers.ptf
+# ============================================================================ 2. ptf_controllers.ptf
 def test_sig_keeps_the_sign_and_raises_the_magnitude_to_the_power():
     x = np.array([-4.0, 0.0, 9.0, -0.25, 4.0, -2.0])
     np.testing.assert_allclose(sig(x[:3], 0.5), [-2.0, 0.0, 3.0], rtol=ROUND, atol=0)

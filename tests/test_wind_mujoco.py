@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import SCENARIOS
-from controllers.cascade import quat_to_rotmat
+from ptf_controllers.cascade import quat_to_rotmat
 from ptf_mujoco.runner import run_controller
 from ptf_mujoco.scenario import load_scenario
 from ptf_mujoco.vehicle import load_model, swarm_params
@@ -129,7 +129,7 @@ def test_a_vehicle_hovering_at_rest_feels_no_drag():
 @pytest.mark.parametrize("wind", [False, True], ids=["still_air", "steady_wind"])
 def test_the_compiled_and_numpy_plants_apply_the_same_drag(wind, monkeypatch):
     pytest.importorskip("numba")
-    from controllers.cascade import NO_JIT_ENV
+    from ptf_controllers.cascade import NO_JIT_ENV
     from ptf_mujoco.mujoco_plant import MujocoPlant
 
     sc = _translating(2.0)
@@ -155,5 +155,5 @@ def test_the_compiled_and_numpy_plants_apply_the_same_drag(wind, monkeypatch):
         runs[backend] = np.array(rows)
     fast, ref = runs["numba"], runs["numpy"]
     assert np.abs(ref[-1, :, 6:]).max() > 0.5  # drag of about 1 N does act
-    # the backends differ only in the order of a few sums (see controllers.cascade_kernel)
+    # the backends differ only in the order of a few sums (see ptf_controllers.cascade_kernel)
     np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)

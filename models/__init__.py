@@ -1,0 +1,1 @@
+"""Package data: models of ptf-mujoco (loaded with importlib.resources)."""

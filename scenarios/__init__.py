@@ -1,0 +1,1 @@
+"""Package data: scenarios of ptf-mujoco (loaded with importlib.resources)."""

@@ -1,0 +1,1 @@
+"""Package data: scenarios/faults of ptf-mujoco (loaded with importlib.resources)."""

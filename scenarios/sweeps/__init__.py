@@ -1,0 +1,1 @@
+"""Package data: scenarios/sweeps of ptf-mujoco (loaded with importlib.resources)."""
