@@ -1015,7 +1015,7 @@ def _check_python_laws(file: str, specs, topology: Topology) -> None:
             raise ScenarioError(file, f"{prefix}.law", f"the law's topology has {n} followers, the scenario's "
                                 f"graph {topology.n_followers}")
         if spec.realisation == "reference" and not callable(getattr(law, "slope", None)):
-            raise ScenarioError(file, f"{prefix}.realisation", f"'reference' needs the law to have a method "
+            raise ScenarioError(file, f"{prefix}.realisation", "'reference' needs the law to have a method "
                                 "slope(delta) (a bound on |du_i/ddelta_i| [1/s])", "direct")
 
 
