@@ -43,6 +43,7 @@ __all__ = [
     "design_inner_loop",
     "CascadeController",
     "KernelState",
+    "position_command",
     "mix",
     "quat_to_rotmat",
 ]
@@ -81,6 +82,18 @@ def _load_kernel() -> Any:
     except ImportError:
         return None
     return cascade_kernel
+
+
+def position_command(kp: np.ndarray, p_ref: np.ndarray, p: np.ndarray, v_ref: np.ndarray | None = None) -> np.ndarray:
+    """The position mode's velocity command kp (p_ref - p) + v_ref [m/s], rows or one vector.
+
+    The one numpy source of it: the controller's position mode and the plant's leader
+    (whose compiled twin is ``ptf_mujoco.plant_kernel.plant_inner_step``) both call it.
+    """
+    vc = kp * (p_ref - p)
+    if v_ref is not None:
+        vc += v_ref
+    return vc
 
 
 def _rows(x: Any, m: int, k: int) -> np.ndarray:
@@ -555,9 +568,7 @@ class CascadeController:
         if pos_ref is not None:
             if vel_cmd is not None:
                 raise ValueError("give either vel_cmd (velocity mode) or pos_ref (position mode)")
-            vc = self._kp_pos * (np.asarray(pos_ref, dtype=float) - pos)
-            if vel_ref is not None:
-                vc += vel_ref
+            vc = position_command(self._kp_pos, np.asarray(pos_ref, dtype=float), pos, vel_ref)
         elif vel_cmd is None:
             raise ValueError("give either vel_cmd (velocity mode) or pos_ref (position mode)")
         else:

@@ -35,7 +35,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ptf_controllers.cascade import CascadeController, quat_to_rotmat
+from ptf_controllers.cascade import CascadeController, position_command, quat_to_rotmat
 
 from .errors import CollisionError, SimulationError
 from .scenario import Scenario
@@ -345,9 +345,7 @@ class MujocoPlant:
                 k = 0
             pos, vel, quat, omega = self._state()
             # the leader's position mode: kp (p_ref - p) + v_ref, with acc_ff = a_ref
-            np.subtract(self._ref_p[k], pos[0], out=lead_cmd)
-            lead_cmd *= kp_pos
-            lead_cmd += self._ref_v[k]
+            lead_cmd[...] = position_command(kp_pos, self._ref_p[k], pos[0], self._ref_v[k])
             aff[0] = self._ref_a[k]
             thrust, sat = ctrl.step(pos, vel, quat, omega, cmd, inner_dt, acc_ff=aff)
             if loss is not None and self.t >= loss.start:
