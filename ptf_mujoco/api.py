@@ -78,7 +78,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from ptf_controllers.design import PTFDesign
 
 from .errors import ScenarioError

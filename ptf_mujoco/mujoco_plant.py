@@ -31,23 +31,22 @@ b_i > 0, of the leader), as in the paper.
 
 from __future__ import annotations
 
-
 import mujoco
 import numpy as np
-
 from ptf_controllers.cascade import CascadeController, position_command, quat_to_rotmat
 
+from .aero import DragModel
+from .dryden import DrydenTurbulence
 from .errors import CollisionError, SimulationError
 from .scenario import Scenario
-from .vehicle import SwarmIndex, VehicleHulls, load_model, rotor_disc_areas, swarm_params
-from .wind import (
-    CompositeWind,
-    ConstantWind,
-    DragModel,
-    DrydenTurbulence,
-    OneMinusCosineGust,
-    SinusoidWind,
+from .vehicle import (
+    SwarmIndex,
+    VehicleHulls,
+    load_model,
+    rotor_disc_areas,
+    swarm_params,
 )
+from .wind import CompositeWind, ConstantWind, OneMinusCosineGust, SinusoidWind
 
 _DESIGN_CACHE: dict = {}
 
@@ -59,7 +58,9 @@ def inner_loop_design(params, sample_time: float, options: dict | None = None):
            tuple(params.yaw_coeff), params.thrust_min, params.thrust_max, params.motor_tau, sample_time,
            tuple(sorted(options.items())))
     if key not in _DESIGN_CACHE:
-        from ptf_controllers.cascade import design_inner_loop  # python-control is imported here
+        from ptf_controllers.cascade import (
+            design_inner_loop,  # python-control is imported here
+        )
 
         _DESIGN_CACHE[key] = design_inner_loop(params, sample_time=sample_time, **options)
     return _DESIGN_CACHE[key]

@@ -5,23 +5,24 @@ the plant's side of the compiled inner loop: it reads MuJoCo's ``qpos``/``qvel``
 runs the controller core on them, applies a rotor-loss fault, and writes ``ctrl`` and
 ``xfrc_applied`` (drag and the force disturbance). :class:`ptf_mujoco.mujoco_plant.MujocoPlant`
 uses it with the compiled backend; its numpy path does the same with the controller's
-numpy code (tests/test_cascade_kernel.py compares its drag with :class:`ptf_mujoco.wind.DragModel`).
+numpy code (tests/test_cascade_kernel.py compares its drag with :class:`ptf_mujoco.aero.DragModel`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from ptf_controllers.cascade_kernel import P_KP_POS, control_core, rotation_into  # configures numba's cache
-
-from numba import njit  # noqa: E402  (after the cache folder is set)
+# importing the controller kernel points numba's cache at the user folder (jit_cache),
+# before the decorators below run
+from ptf_controllers.cascade_kernel import P_KP_POS, control_core, rotation_into
 
 
 @njit(cache=True)
 def drag_forces(qpos, qvel, air, drag, xfrc):  # pragma: no cover - compiled
     """Aerodynamic drag on every body, written into ``xfrc`` (M, 3) [N, world frame].
 
-    The same law and operations as ``ptf_mujoco.wind.DragModel.force`` with the body
+    The same law and operations as ``ptf_mujoco.aero.DragModel.force`` with the body
     rotations given: ``v = R^T (v_air - v_body)``, ``f_b = v (k_lin + k_quad |v|)`` per
     body axis, ``f = R f_b``.
 

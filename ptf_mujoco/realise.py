@@ -30,7 +30,6 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-
 from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
 from ptf_controllers.design import PTFDesign, design_ptf
 from ptf_controllers.ptf import PTFLaw, neighbour_velocity_feedforward
@@ -230,7 +229,11 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
 
 def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: float | None):
     """The CBF filter of a spec, sized from the inner loop (ptf_controllers.safety's rules)."""
-    from ptf_controllers.safety import SafetyFilter, recommended_distance, recommended_kappa
+    from ptf_controllers.safety import (
+        SafetyFilter,
+        recommended_distance,
+        recommended_kappa,
+    )
 
     if scenario.dimension != 3:
         from .errors import ScenarioError
@@ -287,7 +290,12 @@ def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_band
     loop's budget (:func:`ptf_controllers.matched.slope_budget`); on reference states, the
     slope at consensus equal to the PTF reference layer's, g u0_max / band.
     """
-    from ptf_controllers.matched import fixed_time_layer, matched_at_zero, matched_gains, slope_budget
+    from ptf_controllers.matched import (
+        fixed_time_layer,
+        matched_at_zero,
+        matched_gains,
+        slope_budget,
+    )
 
     topo = scenario.topology
     params = dict(spec.params)

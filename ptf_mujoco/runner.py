@@ -9,11 +9,16 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from ptf_controllers.design import PTFDesign
 
 from .errors import SimulationError
-from .metrics import Metrics, compute_metrics, induced_power, min_separation, power_summary
+from .metrics import (
+    Metrics,
+    compute_metrics,
+    induced_power,
+    min_separation,
+    power_summary,
+)
 from .plants import KinematicPlant
 from .realise import Flown, LawError, build_flown, design_for  # noqa: F401  (design_for: the CLI's design command)
 from .result import RunResult

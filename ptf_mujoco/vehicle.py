@@ -19,8 +19,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-
 from ptf_controllers.params import VehicleParams
+
 from ptf_mujoco import MODELS_DIR
 from ptf_mujoco.errors import ScenarioError
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
 from ptf_controllers.params import VehicleParams
 
 
@@ -85,6 +84,7 @@ def report(
         The model is missing, does not compile or breaks a vehicle assumption.
     """
     from ptf_controllers.cascade import design_inner_loop
+
     from ptf_mujoco.vehicle import DEFAULT_MODEL, load_model, swarm_params
 
     path = Path(DEFAULT_MODEL if model_path is None else model_path)

@@ -10,12 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT, SCENARIOS
 
 import ptf_mujoco as ptf
 from ptf_mujoco.errors import ScenarioError
 from ptf_mujoco.testing import assert_no_collision, assert_settles_by_tp
-
-from conftest import ROOT, SCENARIOS
 
 sys.path.insert(0, str(ROOT / "examples"))
 from saturated_linear import SaturatedLinear  # noqa: E402

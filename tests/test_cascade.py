@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-
+from conftest import X2  # noqa: E402  (the X2-class vehicle, typed in: no MuJoCo needed)
 from ptf_controllers.cascade import (
     LOOP_NAMES,
     CascadeController,
@@ -19,7 +19,6 @@ from ptf_controllers.cascade import (
 )
 from ptf_controllers.params import VehicleParams
 
-from conftest import X2  # noqa: E402  (the X2-class vehicle, typed in: no MuJoCo needed)
 TILT_MAX = math.radians(35.0)
 
 

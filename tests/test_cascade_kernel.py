@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from ptf_controllers.cascade import NO_JIT_ENV, CascadeController, design_inner_loop
 from ptf_controllers.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parent.parent
 from conftest import X2  # noqa: E402  (the X2-class vehicle, typed in: no MuJoCo needed)
+
 #: Largest difference allowed between the backends on one update (a few ulp of 13 N).
 TOL = 1e-12
 MODES = ("velocity", "velocity_weights", "velocity_yaw", "position", "position_ff_measured")
@@ -176,7 +176,8 @@ def test_importing_the_controller_module_does_not_import_numba():
 def _drag_reference(air, qpos, qvel, linear, quadratic):
     """The numpy drag: ptf_mujoco.wind.DragModel along the body axes of each row."""
     from ptf_controllers.cascade import quat_to_rotmat
-    from ptf_mujoco.wind import DragModel
+
+    from ptf_mujoco.aero import DragModel
 
     drag = DragModel(linear=linear, quadratic=quadratic)
     return drag.force(air, qvel[:, :3], rotation=quat_to_rotmat(qpos[:, 3:]))
@@ -187,7 +188,7 @@ def _drag_reference(air, qpos, qvel, linear, quadratic):
 def test_compiled_drag_matches_the_numpy_drag_model(m, still):
     pytest.importorskip("numba")
     from ptf_mujoco import plant_kernel as kern
-    from ptf_mujoco.wind import X2_LINEAR_DRAG, X2_QUADRATIC_DRAG
+    from ptf_mujoco.aero import X2_LINEAR_DRAG, X2_QUADRATIC_DRAG
 
     rng = np.random.default_rng(7 * m + still)
     worst = 0.0

@@ -8,14 +8,14 @@ import pickle
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS
+
+from ptf_mujoco.aero import DragModel
 from ptf_mujoco.errors import CollisionError, SimulationError
 from ptf_mujoco.mujoco_plant import MujocoPlant
 from ptf_mujoco.runner import run_controller
 from ptf_mujoco.scenario import load_scenario, parse_scenario
 from ptf_mujoco.swarm_model import X2
-from ptf_mujoco.wind import DragModel
 
 #: Radius and half-height of the collision cylinder of every vehicle [m].
 R, H = X2.hull_radius, X2.hull_half_height

@@ -5,11 +5,21 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import PAPER_B, PAPER_L, SCENARIOS, X2
-from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw, sig_core
+from ptf_controllers.baselines import (
+    FixedTimeLaw,
+    LinearConsensusLaw,
+    TVPrescribedLaw,
+    sig_core,
+)
 from ptf_controllers.graph import Topology
-from ptf_controllers.matched import fixed_time_layer, matched_at_zero, matched_gains, slope_budget, spectral_radius
+from ptf_controllers.matched import (
+    fixed_time_layer,
+    matched_at_zero,
+    matched_gains,
+    slope_budget,
+    spectral_radius,
+)
 from ptf_controllers.ptf import PTFLaw
 
 ROUND = 1e-12  # a few ulps of the arithmetic

@@ -1,7 +1,12 @@
 import numpy as np
 import pytest
-
-from ptf_controllers.design import DesignError, alpha_roots, design_ptf, gamma_max, gamma_of_alpha
+from ptf_controllers.design import (
+    DesignError,
+    alpha_roots,
+    design_ptf,
+    gamma_max,
+    gamma_of_alpha,
+)
 
 
 def test_example1_design_matches_hand_computation(paper_topology):

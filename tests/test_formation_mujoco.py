@@ -14,8 +14,8 @@ from collections import Counter
 from functools import lru_cache
 
 import pytest
-
 from conftest import SCENARIOS
+
 from ptf_mujoco.runner import run_scenario
 from ptf_mujoco.scenario import load_scenario
 

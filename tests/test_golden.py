@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS  # noqa: E402
+
 #: The golden file.
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden_mujoco.npz"
 #: Case name -> scenario file (relative to ``scenarios/``), duration [s], extra changes.
@@ -92,6 +92,7 @@ def test_reproduces_golden_trajectories(golden, name, backend, monkeypatch):
     """Both inner-loop backends, the compiled twin that flies by default and the numpy
     reference (``PTF_MUJOCO_NO_JIT=1``), reproduce the golden file."""
     from ptf_controllers.cascade import NO_JIT_ENV
+
     from ptf_mujoco.runner import make_plant
 
     if backend == "numba":

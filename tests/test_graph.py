@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
-
-from ptf_controllers.graph import Topology, TopologyError
 from conftest import PAPER_B, PAPER_L
+from ptf_controllers.graph import Topology, TopologyError
 
 
 def test_paper_topology_has_positive_lemma1_weights_and_spd_h_bar(paper_topology):

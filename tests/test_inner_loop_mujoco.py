@@ -12,9 +12,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 import pytest
-
-from ptf_controllers.cascade import CascadeController, InnerLoopDesign, design_inner_loop
+from ptf_controllers.cascade import (
+    CascadeController,
+    InnerLoopDesign,
+    design_inner_loop,
+)
 from ptf_controllers.params import VehicleParams
+
 from ptf_mujoco.vehicle import SwarmIndex, vehicle_params
 
 TILT_MAX = math.radians(35.0)

@@ -403,6 +403,7 @@ def test_the_typed_in_vehicle_of_the_controller_tests_matches_the_model():
     # tests/conftest.py types the vehicle in so controller tests run without MuJoCo;
     # it must stay the model's (inertia to the 4 digits it was typed with)
     from conftest import X2
+
     from ptf_mujoco.vehicle import load_model, swarm_params
 
     p = swarm_params(load_model())

@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS
+
 from ptf_mujoco.api import FlightResult
 from ptf_mujoco.metrics import induced_power, power_summary
 from ptf_mujoco.runner import make_plant, run_controller

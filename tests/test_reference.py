@@ -11,13 +11,11 @@ import math
 
 import numpy as np
 import pytest
-
+from conftest import PAPER_B, PAPER_L
 from ptf_controllers.design import design_ptf
 from ptf_controllers.graph import Topology
 from ptf_controllers.ptf import PTFLaw
 from ptf_controllers.reference import ReferenceTracking, braking_gain
-
-from conftest import PAPER_B, PAPER_L
 
 
 def _graphs() -> dict[str, Topology]:

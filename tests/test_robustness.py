@@ -10,8 +10,8 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS
+
 from ptf_mujoco.errors import ScenarioError
 from ptf_mujoco.metrics import max_error
 from ptf_mujoco.runner import run_controller, run_scenario

@@ -12,16 +12,21 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import PAPER_B, PAPER_L, SCENARIOS
 from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
 from ptf_controllers.design import alpha_roots, design_ptf, gamma_max, gamma_of_alpha
 from ptf_controllers.graph import Topology
 from ptf_controllers.ptf import PTFLaw, local_error, neighbour_velocity_feedforward, sig
+
 from ptf_mujoco.feasibility import check_feasibility, reach_distance
-from ptf_mujoco.metrics import compute_metrics, min_separation, sampling_band, settling_time
-from ptf_mujoco.result import RunResult
+from ptf_mujoco.metrics import (
+    compute_metrics,
+    min_separation,
+    sampling_band,
+    settling_time,
+)
 from ptf_mujoco.realise import build_flown
+from ptf_mujoco.result import RunResult
 from ptf_mujoco.runner import _Measurement
 from ptf_mujoco.scenario import FaultSpec, Sinusoid, load_scenario
 

@@ -7,17 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from ptf_mujoco.aero import X2_LINEAR_DRAG, X2_QUADRATIC_DRAG, DragModel
+from ptf_mujoco.dryden import FT, DrydenTurbulence, dryden_low_altitude
 from ptf_mujoco.wind import (
-    FT,
-    X2_LINEAR_DRAG,
-    X2_QUADRATIC_DRAG,
     CompositeWind,
     ConstantWind,
-    DragModel,
-    DrydenTurbulence,
     OneMinusCosineGust,
     SinusoidWind,
-    dryden_low_altitude,
 )
 
 # ----------------------------------------------------------------------------- helpers

@@ -7,13 +7,13 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS
 from ptf_controllers.cascade import quat_to_rotmat
+
+from ptf_mujoco.aero import DragModel
 from ptf_mujoco.runner import run_controller
 from ptf_mujoco.scenario import load_scenario
 from ptf_mujoco.vehicle import load_model, swarm_params
-from ptf_mujoco.wind import DragModel
 
 
 def _rot_y(theta):
@@ -130,6 +130,7 @@ def test_a_vehicle_hovering_at_rest_feels_no_drag():
 def test_the_compiled_and_numpy_plants_apply_the_same_drag(wind, monkeypatch):
     pytest.importorskip("numba")
     from ptf_controllers.cascade import NO_JIT_ENV
+
     from ptf_mujoco.mujoco_plant import MujocoPlant
 
     sc = _translating(2.0)
