@@ -1,0 +1,124 @@
+"""A TOML table with one-line errors: typed getters that name the file, the field and the valid range, and suggest the closest key for an unknown one."""
+
+from __future__ import annotations
+
+import difflib
+import math
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError
+
+
+# --------------------------------------------------------------------------- reader
+class _Table:
+    """Typed access to one TOML table; records which keys were read."""
+
+    def __init__(self, file: str, prefix: str, data: Any, allowed: tuple[str, ...]):
+        self.file, self.prefix = file, prefix
+        if not isinstance(data, dict):
+            raise ScenarioError(file, prefix or "(top level)", f"must be a table, got {type(data).__name__}")
+        self.data = data
+        for key in data:
+            if key not in allowed:
+                close = difflib.get_close_matches(key, allowed, n=1)
+                hint = f"; did you mean '{close[0]}'?" if close else ""
+                raise ScenarioError(file, self.name(key), f"unknown key{hint}", ", ".join(allowed))
+
+    def name(self, key: str) -> str:
+        return f"{self.prefix}.{key}" if self.prefix else key
+
+    def err(self, key: str, problem: str, valid: str | None = None) -> ScenarioError:
+        return ScenarioError(self.file, self.name(key), problem, valid)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def table(self, key: str, allowed: tuple[str, ...], *, required: bool = True) -> "_Table | None":
+        if key not in self.data:
+            if required:
+                raise self.err(key, "missing table")
+            return None
+        return _Table(self.file, self.name(key), self.data[key], allowed)
+
+    def str(self, key: str, default: str | None = None, *, choices: tuple[str, ...] | None = None) -> str:
+        if key not in self.data:
+            if default is None:
+                raise self.err(key, "missing", ", ".join(choices) if choices else "a string")
+            return default
+        v = self.data[key]
+        if not isinstance(v, str):
+            raise self.err(key, f"must be a string, got {v!r}")
+        if choices and v not in choices:
+            raise self.err(key, f"'{v}' is not allowed", ", ".join(choices))
+        return v
+
+    def float(self, key: str, default: float | None = None, *, lo: float | None = None,
+              hi: float | None = None, lo_open: bool = False, required: bool = True) -> float | None:
+        valid = _range_text(lo, hi, lo_open)
+        if key not in self.data:
+            if default is None and required:
+                raise self.err(key, "missing", valid)
+            return default
+        v = self.data[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.err(key, f"must be a number, got {v!r}", valid)
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.err(key, f"must be finite, got {v}", valid)
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise self.err(key, f"{v:g} is out of range", valid)
+        if hi is not None and v > hi:
+            raise self.err(key, f"{v:g} is out of range", valid)
+        return v
+
+    def int(self, key: str, default: int | None = None, *, lo: int | None = None, hi: int | None = None) -> int:
+        valid = _range_text(lo, hi, False, integer=True)
+        if key not in self.data:
+            if default is None:
+                raise self.err(key, "missing", valid)
+            return default
+        v = self.data[key]
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(key, f"must be an integer, got {v!r}", valid)
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise self.err(key, f"{v} is out of range", valid)
+        return v
+
+    def array(self, key: str, shape: tuple[int | None, ...], *, default=None, lo: float | None = None) -> np.ndarray:
+        shape_text = " x ".join("n" if s is None else str(s) for s in shape)
+        if key not in self.data:
+            if default is None:
+                raise self.err(key, "missing", f"an array of shape {shape_text}")
+            return np.array(default, dtype=float)
+        v = self.data[key]
+        try:
+            if any(isinstance(x, bool) for x in np.array(v, dtype=object).ravel()):
+                raise TypeError("booleans are not numbers")
+            arr = np.array(v, dtype=float)
+        except (TypeError, ValueError):
+            raise self.err(key, "must be a (nested) list of numbers", f"an array of shape {shape_text}") from None
+        if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+            raise self.err(key, f"has shape {arr.shape}", f"an array of shape {shape_text}")
+        if not np.all(np.isfinite(arr)):
+            raise self.err(key, "must be finite")
+        if lo is not None and np.any(arr < lo):
+            raise self.err(key, "has entries out of range", f">= {lo:g}")
+        return arr
+
+
+def _is_multiple(value: float, base: float) -> bool:
+    """value = k * base for an integer k >= 1 (to 1e-9 relative)."""
+    r = value / base
+    return round(r) >= 1 and abs(r - round(r)) <= 1e-9 * max(1.0, r)
+
+
+def _range_text(lo, hi, lo_open: bool, integer: bool = False) -> str:
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"<= {hi:g}")
+    kind = "an integer" if integer else "a number"
+    return f"{kind} {' and '.join(parts)}" if parts else kind
