@@ -318,13 +318,15 @@ def test_bad_destination(tmp_path: Path) -> None:
 
 
 def test_view_errors_and_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from ptf_mujoco import viewer
+
     with pytest.raises(FileNotFoundError):
-        record.view(tmp_path / "nope.rrd")
+        viewer.view(tmp_path / "nope.rrd")
     rrd = tmp_path / "v.rrd"
     rrd.write_bytes(b"x")
-    monkeypatch.setattr(record, "_find_viewer", lambda: None)
+    monkeypatch.setattr(viewer, "_find_viewer", lambda: None)
     with pytest.raises(record.RecordingError, match="viewer was not found"):
-        record.view(rrd)
+        viewer.view(rrd)
 
     calls: list[list[str]] = []
 
@@ -335,15 +337,15 @@ def test_view_errors_and_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
         def wait(self) -> int:
             return 0
 
-    monkeypatch.setattr(record, "_find_viewer", lambda: "/opt/rerun")
-    monkeypatch.setattr(record.subprocess, "Popen", FakePopen)
-    monkeypatch.setattr(record.sys, "platform", "linux")
+    monkeypatch.setattr(viewer, "_find_viewer", lambda: "/opt/rerun")
+    monkeypatch.setattr(viewer.subprocess, "Popen", FakePopen)
+    monkeypatch.setattr(viewer.sys, "platform", "linux")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(record.RecordingError, match="no display"):
-        record.view(rrd)
+        viewer.view(rrd)
     monkeypatch.setenv("DISPLAY", ":0")
-    record.view(rrd, wait=True)
+    viewer.view(rrd, wait=True)
     assert calls == [["/opt/rerun", str(rrd)]]
 
 
