@@ -13,40 +13,53 @@ not depend on worker timing, on the backend, or on an interruption and ``--resum
 
 from __future__ import annotations
 
-import copy
 import csv
-import difflib
-import hashlib
 import io
-import itertools
 import math
 import os
-import re
 import shutil
 import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
 
 from .errors import PTFError, ScenarioError
 from .io import replace_durably, write_json_atomic
+from .sweep_plan import (  # noqa: F401
+    _VARY_KEYS,
+    Group,
+    Plan,
+    Sweep,
+    _blame,
+    _cell,
+    _check_packing,
+    _label_of,
+    _list,
+    _packing_bound,
+    draw_all_starts,
+    draw_start,
+    load_sweep,
+    sample_rng,
+)
+from .sweep_stats import (  # noqa: F401
+    Z95,
+    _column,
+    _fmt,
+    _json_inf,
+    _num,
+    _pct,
+    _plots,
+    _worst,
+    group_stats,
+    markdown_table,
+    quantiles,
+    wilson,
+)
 
-#: Draws of one follower's start before an impossible spacing is reported.
-MAX_ATTEMPTS = 2000
-#: Two-sided 95 % normal quantile, for the Wilson score interval.
-Z95 = 1.959963984540054
 #: Files and folders a sweep writes into its output folder.
 OUTPUTS = ("runs.csv", "sweep.json", "settling.png", "start_vs_settling.png", "worst", ".sweep-state.json")
 
-_TOP_KEYS = ("name", "description", "base", "samples", "seed", "duration", "starts", "vary", "graphs")
-_START_KEYS = ("around", "horizontal_radius", "altitude", "min_spacing")
-_VARY_KEYS = ("tp", "graph", "controllers", "seed", "faults")
-_GRAPH_KEYS = ("laplacian", "adjacency", "leader_links")
-_NAME = re.compile(r"[A-Za-z0-9_.-]+")
 
 #: runs.csv columns before the start positions p{i}_x, p{i}_y, p{i}_z.
 COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "status", "reason", "settling_time",
@@ -57,381 +70,7 @@ COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "status", "r
 KEY_COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults")
 
 
-# --------------------------------------------------------------------------- the plan
-@dataclass(frozen=True)
-class Group:
-    """One combination of the varied values; ``tp``/``seed`` hold the values flown."""
-
-    index: int
-    graph: str
-    tp_override: float | None
-    controller: str
-    seed: int
-    faults: str  # "base", "none" or the fault file as the sweep file names it
-    tp: float | None  # the T_p the run is judged by
-
-    def key(self) -> tuple[str, ...]:
-        """The group's values as they appear in runs.csv (without the sample)."""
-        return (self.graph, _cell(self.tp), self.controller, _cell(self.seed), self.faults)
-
-    def label(self, varied: tuple[str, ...]) -> str:
-        """A short name: graph, T_p and controller, plus seed and faults where varied."""
-        parts = [self.graph, f"tp={_fmt(self.tp)}", self.controller]
-        if "seed" in varied:
-            parts.append(f"seed={self.seed}")
-        if "faults" in varied:
-            parts.append(f"faults={Path(self.faults).stem}")
-        return " ".join(parts)
-
-    def slug(self, varied: tuple[str, ...]) -> str:
-        text = self.label(varied).replace(" ", "_").replace("=", "")
-        return f"{self.index:02d}_" + re.sub(r"[^A-Za-z0-9_.-]", "-", text)
-
-
-@dataclass(frozen=True)
-class Plan:
-    """Everything a worker needs to fly any run of the sweep (picklable)."""
-
-    base_file: str
-    base_raw: dict
-    duration: float | None
-    labels: tuple[str, ...]  # the base's controllers that the sweep flies
-    graphs: dict  # name -> [graph] table ("base" -> None: keep the base's)
-    faults: dict  # label -> [faults] table; "none" -> None (no faults); "base" -> keep
-    groups: tuple[Group, ...]
-    starts: np.ndarray  # (samples, N, n) follower starts [m]
-
-    @property
-    def samples(self) -> int:
-        return int(self.starts.shape[0])
-
-    def tasks(self) -> list[tuple[int, int]]:
-        """Every run as (sample, group index), in the canonical order: sample-major."""
-        return [(k, g.index) for k in range(self.samples) for g in self.groups]
-
-    def scenario_data(self, sample: int, group: Group) -> dict:
-        data = copy.deepcopy(self.base_raw)
-        fol = dict(data.get("followers") or {})
-        fol["positions"] = self.starts[sample].tolist()
-        data["followers"] = fol
-        if self.graphs.get(group.graph) is not None:
-            data["graph"] = copy.deepcopy(self.graphs[group.graph])
-        if self.duration is not None:
-            data["duration"] = self.duration
-        data["seed"] = group.seed
-        if group.faults == "none":
-            data.pop("faults", None)
-        elif group.faults != "base":
-            data["faults"] = copy.deepcopy(self.faults[group.faults])
-        data["controllers"] = [c for c in data["controllers"] if _label_of(c) in self.labels]
-        return data
-
-    def scenario(self, sample: int, group: Group):
-        from .scenario import parse_scenario
-
-        over = None if group.tp_override is None else {"tp": group.tp_override}
-        return parse_scenario(self.scenario_data(sample, group), file=self.base_file, overrides=over)
-
-
-@dataclass(frozen=True)
-class Sweep:
-    """A validated sweep file."""
-
-    path: str
-    name: str
-    description: str
-    base: str
-    seed: int
-    sha256: str
-    base_sha256: str
-    varied: tuple[str, ...]  # which of _VARY_KEYS the file varies
-    plan: Plan
-    leader_position: np.ndarray  # (n,) [m]
-    slots: np.ndarray  # (N, n) formation slots at t = 0 [m]
-    plant: str
-
-
-def _label_of(entry: dict) -> str:
-    return entry.get("label", entry.get("kind")) if isinstance(entry, dict) else None
-
-
-# --------------------------------------------------------------------------- reading
-def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
-    """Read and validate a sweep file; every group is parsed once, every start drawn.
-
-    Raises
-    ------
-    ScenarioError
-        One line naming the file and the field (the sweep file, or the base or fault
-        scenario that holds the bad value).
-    """
-    from .scenario import _Table, load_scenario, resolve_file, tomllib
-
-    path = resolve_file(path, folder="sweeps", what="sweep")
-    file = str(path)
-    try:
-        text = path.read_bytes()
-        data = tomllib.loads(text.decode("utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(file, "", f"not valid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(file, "", "not a UTF-8 text file") from None
-    top = _Table(file, "", data, _TOP_KEYS)
-    name = top.str("name", path.stem)
-    if not _NAME.fullmatch(name):
-        raise top.err("name", f"'{name}' has characters a folder name cannot safely hold",
-                      "letters, digits, '_', '.', '-'")
-    description = top.str("description", "")
-    base_name = top.str("base")
-    base_path = path.parent / base_name
-    if not base_path.is_file():
-        raise top.err("base", f"'{base_name}' not found", "a scenario file, relative to the sweep file")
-    base = load_scenario(base_path)
-    n_samples = top.int("samples", 1 if samples is not None else None, lo=1, hi=1_000_000)
-    n_samples = n_samples if samples is None else samples  # --samples replaces it (after checking it)
-    seed = top.int("seed", 0, lo=0)
-    duration = top.float("duration", required=False, lo=0.0, lo_open=True)
-
-    N, n = base.n_followers, base.dimension
-    st = top.table("starts", _START_KEYS)
-    around = st.str("around", "leader", choices=("leader", "slots"))
-    radius = st.float("horizontal_radius", lo=0.0)
-    spacing = st.float("min_spacing", 0.0, lo=0.0)
-    vertical = None
-    if n < 3:
-        if st.has("altitude"):
-            raise st.err("altitude", f"the base is {n}-D: it has no altitude", "leave altitude out")
-    elif around == "leader":
-        alt = st.array("altitude", (2,))
-        if alt[1] < alt[0]:
-            raise st.err("altitude", f"[{alt[0]:g}, {alt[1]:g}] is not an interval", "[low, high] with low <= high [m]")
-        vertical = (float(alt[0]), float(alt[1]))
-    else:
-        half = st.float("altitude", 0.0, lo=0.0)
-        vertical = (-half, half)
-
-    leader = np.asarray(base.leader_position, dtype=float)
-    slots = leader + np.asarray(base.offsets, dtype=float)
-    centres = np.broadcast_to(leader, (N, n)) if around == "leader" else slots
-    height = 0.0 if vertical is None else vertical[1] - vertical[0]
-    regions = 1 if around == "leader" else N
-    _check_packing(st, N, regions, spacing, radius, height, n)
-
-    graphs = {"base": None}
-    raw_graphs = data.get("graphs", {})
-    if not isinstance(raw_graphs, dict):
-        raise top.err("graphs", "must be a table of graph tables ([graphs.NAME])")
-    for gname, table in raw_graphs.items():
-        if gname == "base":
-            raise ScenarioError(file, "graphs.base", "'base' names the base scenario's graph", "another name")
-        if not _NAME.fullmatch(gname):
-            raise ScenarioError(file, f"graphs.{gname}", "bad graph name", "letters, digits, '_', '.', '-'")
-        _Table(file, f"graphs.{gname}", table, _GRAPH_KEYS)
-        graphs[gname] = table
-
-    vt = top.table("vary", _VARY_KEYS, required=False) or _Table(file, "vary", {}, _VARY_KEYS)
-    labels_all = tuple(_label_of(c) for c in base.raw["controllers"])
-    tps = _list(vt, "tp", float, lo=0.0) or [None]
-    graph_names = _list(vt, "graph", str) or ["base"]
-    for g in graph_names:
-        if g not in graphs:
-            close = difflib.get_close_matches(g, list(graphs), n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise vt.err("graph", f"'{g}' is not a graph{hint}", "base or a [graphs.NAME] table: " + ", ".join(graphs))
-    ctrls = _list(vt, "controllers", str) or list(labels_all)
-    for c in ctrls:
-        if c not in labels_all:
-            close = difflib.get_close_matches(c, labels_all, n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise vt.err("controllers", f"'{c}' is not a controller label of the base{hint}", ", ".join(labels_all))
-    if tps != [None]:
-        kinds = {s.label: s.kind for s in base.controllers}
-        other = [c for c in ctrls if kinds[c] != "ptf"]
-        if other:
-            raise vt.err("tp", f"overrides the T_p of 'ptf' controllers only; {other} are not",
-                         "select ptf controllers with vary.controllers")
-    seeds = _list(vt, "seed", int, lo=0) or [base.seed]
-    fault_labels = _list(vt, "faults", str) or ["base"]
-    faults: dict = {}
-    for f in fault_labels:
-        if f in ("none", "base"):
-            continue
-        fpath = path.parent / f
-        if not fpath.is_file():
-            raise vt.err("faults", f"'{f}' not found", "'none', 'base' or a scenario file relative to the sweep file")
-        table = load_scenario(fpath).raw.get("faults")
-        if table is None:
-            raise ScenarioError(str(fpath), "faults", "missing: this scenario has no [faults] table", "a [faults] table")
-        faults[f] = table
-    varied = tuple(k for k in _VARY_KEYS if vt.has(k))
-
-    starts = draw_all_starts(st, n_samples, seed, leader, centres, radius, vertical, spacing, around)
-    labels = tuple(c for c in labels_all if c in ctrls)
-    prelim = Plan(str(base_path), base.raw, duration, labels, graphs, faults, (), starts)
-    groups = []
-    for graph, tp, ctrl, sd, flt in itertools.product(graph_names, tps, ctrls, seeds, fault_labels):
-        g = Group(len(groups), graph, tp, ctrl, sd, flt, None)
-        try:
-            sc = prelim.scenario(0, g)
-        except ScenarioError as exc:
-            raise _blame(exc, file, g, duration, path.parent) from None
-        spec = next(s for s in sc.controllers if s.label == ctrl)
-        groups.append(Group(g.index, graph, tp, ctrl, sd, flt, spec.tp if spec.tp is not None else sc.tp))
-    plan = Plan(str(base_path), base.raw, duration, labels, graphs, faults, tuple(groups), starts)
-    return Sweep(path=file, name=name, description=description, base=str(base_path), seed=seed,
-                 sha256=hashlib.sha256(text).hexdigest(), base_sha256=base.digest(), varied=varied, plan=plan,
-                 leader_position=leader, slots=slots, plant=base.plant)
-
-
-def _list(tab, key: str, kind: type, lo: float | None = None) -> list | None:
-    """A non-empty list of distinct values of one type (None when the key is absent)."""
-    if not tab.has(key):
-        return None
-    v = tab.data[key]
-    what = {float: "numbers", int: "integers", str: "strings"}[kind]
-    valid = f"a non-empty list of distinct {what}" + (f" >= {lo:g}" if lo is not None else "")
-    if not isinstance(v, list) or not v:
-        raise tab.err(key, f"must be a non-empty list, got {v!r}", valid)
-    out = []
-    for x in v:
-        ok = isinstance(x, str) if kind is str else (isinstance(x, (int, float)) and not isinstance(x, bool))
-        if kind is int and not isinstance(x, int):
-            ok = False
-        if not ok or (kind is float and not math.isfinite(x)):
-            raise tab.err(key, f"{x!r} is not allowed", valid)
-        if lo is not None and (x < lo or (kind is float and x <= lo)):
-            raise tab.err(key, f"{x!r} is out of range", valid)
-        out.append(kind(x))
-    if len(set(out)) != len(out):
-        raise tab.err(key, "has repeated values", valid)
-    return out
-
-
-def _blame(exc: ScenarioError, file: str, g: Group, duration, folder: Path) -> ScenarioError:
-    """Point an error of a run's scenario at the file that set the bad value."""
-    f = exc.field
-    if g.graph != "base" and (f == "graph" or f.startswith("graph.")):
-        return ScenarioError(file, f"graphs.{g.graph}" + f[len("graph"):], exc.problem, exc.valid)
-    if g.faults not in ("base", "none") and f.startswith("faults"):
-        context = "" if g.graph == "base" else f" (with the sweep's graph '{g.graph}')"
-        return ScenarioError(str(folder / g.faults), f, exc.problem + context, exc.valid)
-    if duration is not None and f == "duration":
-        return ScenarioError(file, "duration", exc.problem, exc.valid)
-    if f.startswith("followers"):
-        return ScenarioError(file, "starts", exc.problem, exc.valid)
-    if g.tp_override is not None and f.startswith("controllers") and (f.endswith(".tp") or f.endswith(".alpha")
-                                                                       or f.endswith(".gamma")):
-        return ScenarioError(file, "vary.tp", f"T_p = {g.tp_override:g} s: {exc.problem}", exc.valid)
-    return exc
-
-
-# --------------------------------------------------------------------------- starts
-def _packing_bound(points: int, regions: int, radius: float, height: float, dim: int) -> float:
-    """The largest spacing for which ``points`` balls of that diameter fit, by volume,
-    into ``regions`` copies of the start region grown by half the spacing [m]."""
-    def fits(s: float) -> bool:
-        if dim == 1:
-            return (points - regions) * s <= regions * 2.0 * radius + 1e-12 if points > regions else True
-        if dim == 2:
-            return points * (s / 2) ** 2 <= regions * (radius + s / 2) ** 2
-        return points * s ** 3 / 6.0 <= regions * (radius + s / 2) ** 2 * (height + s)
-
-    hi = 1.0
-    while fits(hi) and hi < 1e9:
-        hi *= 2.0
-    if fits(hi):
-        return math.inf
-    lo = 0.0
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
-    return lo
-
-
-def _check_packing(st, n_followers: int, regions: int, spacing: float, radius: float, height: float,
-                   dim: int) -> None:
-    if spacing <= 0.0 or n_followers < 2 and regions == 1:
-        return
-    bound = _packing_bound(n_followers, regions, radius, height, dim)
-    if spacing > bound:
-        where = f"a disc of radius {radius:g} m" if dim >= 2 else f"an interval of half-width {radius:g} m"
-        if dim == 3:
-            where += f" and {height:g} m of altitude"
-        raise st.err("min_spacing", f"{spacing:g} m cannot hold: {n_followers} followers do not fit in {where} "
-                     f"at that spacing", f"at most {bound:.3g} m by a packing bound")
-
-
-def draw_start(rng: np.random.Generator, leader: np.ndarray, centres: np.ndarray, radius: float,
-               vertical: tuple[float, float] | None, spacing: float, around: str) -> tuple[np.ndarray | None, int]:
-    """One sample's follower starts (N, n), each follower redrawn until spaced.
-
-    Returns (starts, 0), or (None, i) when follower i (1-based) could not be placed in
-    :data:`MAX_ATTEMPTS` draws.
-    """
-    N, n = centres.shape
-    placed = [np.asarray(leader, dtype=float)]
-    out = np.empty((N, n))
-    s2 = spacing * spacing
-    for i in range(N):
-        for _ in range(MAX_ATTEMPTS):
-            u = rng.random(3)  # always three numbers: the stream does not depend on the dimension
-            p = np.array(centres[i], dtype=float)
-            if n == 1:
-                p[0] += radius * (2.0 * u[0] - 1.0)
-            else:
-                r, th = radius * math.sqrt(u[0]), 2.0 * math.pi * u[1]
-                p[0] += r * math.cos(th)
-                p[1] += r * math.sin(th)
-            if n == 3:
-                lo, hi = vertical
-                z = lo + (hi - lo) * u[2]
-                p[2] = z if around == "leader" else centres[i][2] + z
-            if spacing <= 0.0 or all(float(np.dot(p - q, p - q)) >= s2 for q in placed):
-                break
-        else:
-            return None, i + 1
-        placed.append(p)
-        out[i] = p
-    return out, 0
-
-
-def sample_rng(seed: int, sample: int) -> np.random.Generator:
-    """The generator of start ``sample``: from (seed, sample) alone."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), int(sample)]))
-
-
-def draw_all_starts(st, samples: int, seed: int, leader, centres, radius, vertical, spacing, around) -> np.ndarray:
-    out = np.empty((samples, *centres.shape))
-    for k in range(samples):
-        pts, bad = draw_start(sample_rng(seed, k), leader, centres, radius, vertical, spacing, around)
-        if pts is None:
-            raise st.err("min_spacing", f"{spacing:g} m: follower {bad} of sample {k} could not be placed in "
-                         f"{MAX_ATTEMPTS} draws", "a smaller min_spacing or a larger start region")
-        out[k] = pts
-    return out
-
-
 # --------------------------------------------------------------------------- one run
-def _cell(v) -> str:
-    """A CSV cell: floats repr-exact (round trip), booleans true/false, None empty."""
-    if v is None:
-        return ""
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    return " ".join(str(v).split())  # one line: a row is one line of the file
-
-
-def _fmt(x, spec: str = ".4g") -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    if isinstance(x, float) and math.isinf(x):
-        return "never"
-    return format(x, spec)
-
 
 def columns(n_followers: int, dim: int) -> list[str]:
     axes = "xyz"[:dim]
@@ -632,132 +271,6 @@ def _prepare(out: Path, force: bool, resume: bool) -> None:
                 p.unlink()
 
 
-# --------------------------------------------------------------------------- statistics
-def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float] | None:
-    """Wilson score interval of a binomial proportion k/n (None for n = 0)."""
-    if n <= 0:
-        return None
-    p = k / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z / den * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def quantiles(values: list[float]) -> dict:
-    """p50, p90, p99 (nearest rank) and max; inf stays inf. Empty -> all None."""
-    v = sorted(values)
-    if not v:
-        return {"p50": None, "p90": None, "p99": None, "max": None}
-    def rank(p):
-        return v[max(0, math.ceil(p / 100.0 * len(v)) - 1)]
-    return {"p50": rank(50), "p90": rank(90), "p99": rank(99), "max": v[-1]}
-
-
-def _num(text: str) -> float | None:
-    return None if text == "" else float(text)
-
-
-def _json_inf(d: dict) -> dict:
-    """inf as the string "inf" (JSON has no infinity; io's writer would make it null)."""
-    return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in d.items()}
-
-
-def group_stats(rows: list[dict]) -> dict:
-    n = len(rows)
-    ok = sum(r["status"] == "ok" for r in rows)
-    coll = sum(r["reason"].startswith("collision") for r in rows)
-    settled = sum(r["settled_by_tp"] == "true" for r in rows)
-    settling = [math.inf if r["status"] != "ok" or _num(r["settling_time"]) is None else _num(r["settling_time"])
-                for r in rows]
-    err = [x for x in (_num(r["max_error_after_tp"]) for r in rows) if x is not None and not math.isnan(x)]
-    missed = sum(r["feasible"] == "true" and r["settled_by_tp"] != "true" for r in rows)
-    ci = wilson(settled, n)
-    return {
-        "runs": n, "ok": ok, "failed": n - ok, "collisions": coll, "settled_by_tp": settled,
-        "settled_by_tp_fraction": {"value": settled / n if n else None, "low": ci[0] if ci else None,
-                                   "high": ci[1] if ci else None, "confidence": 0.95, "method": "wilson"},
-        "settling_time": _json_inf(quantiles(settling)),
-        "max_error_after_tp": quantiles(err),
-        "feasible_but_missed": missed,
-        "energy": quantiles(_column(rows, "energy")),  # (1/N) sum_i integral |u_i|^2 dt [m^2/s]
-        "rotor_energy": quantiles(_column(rows, "rotor_energy")),  # [J] per follower
-        "saturation_fraction": quantiles(_column(rows, "saturation_fraction")),
-    }
-
-
-def _column(rows: list[dict], key: str) -> list[float]:
-    """The finite numbers of one column (a column older files lack counts as empty)."""
-    vals = (_num(r.get(key, "")) for r in rows)
-    return [x for x in vals if x is not None and math.isfinite(x)]
-
-
-def _worst(rows: list[dict]) -> dict | None:
-    """Failures first, then the largest max_error_after_tp (NaN counts as largest)."""
-    def badness(r):
-        e = _num(r["max_error_after_tp"])
-        e = math.inf if e is None or math.isnan(e) else e
-        return (r["status"] != "ok", e, -int(r["sample"]))
-    return max(rows, key=badness) if rows else None
-
-
-def _plots(out: Path, sweep: Sweep, by_group: dict[int, list[dict]]) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    groups = sweep.plan.groups
-    ncol = min(4, len(groups))
-    nrow = math.ceil(len(groups) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.0 * ncol, 3.0 * nrow), squeeze=False, sharex=True)
-    finite_all = [float(r["settling_time"]) for rows in by_group.values() for r in rows
-                  if r["status"] == "ok" and r["settling_time"] not in ("", "inf")]
-    top = max([sweep.plan.duration or 0.0] + finite_all + [g.tp or 0.0 for g in groups]) or 1.0
-    bins = np.linspace(0.0, top, 41)
-    for ax, g in zip(axes.ravel(), groups):
-        rows = by_group.get(g.index, [])
-        vals = [float(r["settling_time"]) for r in rows if r["status"] == "ok" and r["settling_time"] not in ("", "inf")]
-        never = len(rows) - len(vals)
-        ax.hist(vals, bins=bins, color="tab:blue")
-        if g.tp is not None:
-            ax.axvline(g.tp, color="tab:red", ls="--", label=f"T_p = {g.tp:g} s")
-            ax.legend(fontsize=7, loc="upper left")
-        ax.set_title(f"{g.label(sweep.varied)}\n{len(rows)} runs, {never} never settled or failed", fontsize=8)
-        ax.set_xlabel("settling time [s]", fontsize=8)
-        ax.tick_params(labelsize=7)
-    for ax in axes.ravel()[len(groups):]:
-        ax.set_visible(False)
-    fig.suptitle(f"{sweep.name}: settling time", fontsize=10)
-    fig.tight_layout()
-    p1 = out / "settling.png"
-    fig.savefig(p1, dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7.0, 4.5))
-    cap = top * 1.05
-    for g in groups:
-        rows = by_group.get(g.index, [])
-        xs, ys = [], []
-        for r in rows:
-            k = int(r["sample"])
-            xs.append(float(np.max(np.linalg.norm(sweep.plan.starts[k] - sweep.slots, axis=1))))
-            y = _num(r["settling_time"])
-            ys.append(cap if r["status"] != "ok" or y is None or math.isinf(y) else y)
-        ax.scatter(xs, ys, s=8, alpha=0.6, label=g.label(sweep.varied))
-    ax.axhline(cap, color="0.6", lw=0.8, ls=":")
-    ax.text(0.0, cap, " never / failed", va="bottom", fontsize=7, color="0.4", transform=ax.get_yaxis_transform())
-    ax.set_xlabel("max over followers of the start's distance from its slot [m]")
-    ax.set_ylabel("settling time [s]")
-    ax.set_title(f"{sweep.name}: start distance against settling time", fontsize=10)
-    ax.legend(fontsize=7, markerscale=2)
-    fig.tight_layout()
-    p2 = out / "start_vs_settling.png"
-    fig.savefig(p2, dpi=110)
-    plt.close(fig)
-    return [p1, p2]
-
-
 def _fly_worst(out: Path, sweep: Sweep, group: Group, sample: int) -> dict:
     """Fly a group's worst run again, with its recording (vehicles) and its summary."""
     from .runner import make_plant, run_controller
@@ -790,27 +303,6 @@ def _fly_worst(out: Path, sweep: Sweep, group: Group, sample: int) -> dict:
     write_json_atomic(folder / "summary.json", summary)
     rec = None if entry["recording"] is None else str((folder / "trace.rrd").relative_to(out))
     return {"sample": sample, "folder": str(folder.relative_to(out)), "recording": rec}
-
-
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.1f}"
-
-
-def markdown_table(sweep: Sweep, stats: list[dict]) -> str:
-    lines = ["| group | runs | settled by T_p (95 % CI) | settling p50 / p90 / max [s] | "
-             "max error after T_p p99 [m] | collisions | feasible but missed | command energy p50 [m^2/s] | "
-             "rotor energy p50 [J/vehicle] | saturated p50 [%] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for g, s in zip(sweep.plan.groups, stats):
-        f = s["settled_by_tp_fraction"]
-        frac = "-" if f["value"] is None else f"{f['value']:.2f} ({f['low']:.2f}-{f['high']:.2f})"
-        st = s["settling_time"]
-        sett = " / ".join(_fmt(math.inf if st[k] == "inf" else st[k], ".2f") for k in ("p50", "p90", "max"))
-        lines.append(f"| {g.label(sweep.varied)} | {s['runs']} | {frac} | {sett} | "
-                     f"{_fmt(s['max_error_after_tp']['p99'], '.3f')} | {s['collisions']} | {s['feasible_but_missed']} | "
-                     f"{_fmt(s['energy']['p50'], '.1f')} | {_fmt(s['rotor_energy']['p50'], '.0f')} | "
-                     f"{_pct(s['saturation_fraction']['p50'])} |")
-    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- the command
