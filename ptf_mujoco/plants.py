@@ -15,10 +15,47 @@ velocity disturbance. The MuJoCo quadrotor plant lives in ``ptf_mujoco.mujoco_pl
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Callable, Protocol
+
 import numpy as np
 
 from .errors import SimulationError
 from .scenario import Scenario
+
+if TYPE_CHECKING:
+    from ptf_controllers.inner_design import InnerLoopDesign
+
+
+class Plant(Protocol):
+    """What the run loop needs of a plant (:class:`KinematicPlant`, ``mujoco_plant.MujocoPlant``).
+
+    ``design`` is the inner loop (None: the law's command is the velocity itself);
+    ``sample_extras`` and ``interval_extras`` return a plant's own per-sample and
+    per-interval arrays (None where it has none).
+    """
+
+    dt: float  # outer-loop interval [s]
+    design: InnerLoopDesign | None
+    sample_extras: Callable[[], dict] | None
+    interval_extras: Callable[[], dict] | None
+
+    @property
+    def follower_positions(self) -> np.ndarray: ...  # (N, n) [m]
+
+    @property
+    def leader_position(self) -> np.ndarray: ...  # (n,) [m]
+
+    @property
+    def follower_velocity(self) -> np.ndarray: ...  # (N, n) [m/s]
+
+    @property
+    def leader_velocity(self) -> np.ndarray: ...  # (n,) [m/s]
+
+    def reset(self) -> None: ...
+
+    def configure(self, *, smooth_command: bool) -> None: ...
+
+    def step(self, u: np.ndarray, acc_ff: np.ndarray | None = None) -> None: ...
 
 
 class KinematicPlant:
@@ -30,6 +67,9 @@ class KinematicPlant:
     """
 
     name = "kinematic"
+    design = None  # no inner loop: the command is the velocity
+    sample_extras = None
+    interval_extras = None
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
@@ -59,7 +99,11 @@ class KinematicPlant:
     def leader_velocity(self) -> np.ndarray:
         return self._leader_vel[self.k]
 
-    def step(self, u: np.ndarray) -> None:
+    def configure(self, *, smooth_command: bool) -> None:
+        """Nothing to set up: a single integrator has no command prefilter."""
+
+    def step(self, u: np.ndarray, acc_ff: np.ndarray | None = None) -> None:
+        """Advance one step; ``acc_ff`` has no meaning for a single integrator and is ignored."""
         v = u + self._dist[self.k]
         self.follower_positions += self.dt * v
         self.follower_velocity = v

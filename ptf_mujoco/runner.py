@@ -19,7 +19,7 @@ from .metrics import (
     min_separation,
     power_summary,
 )
-from .plants import KinematicPlant
+from .plants import KinematicPlant, Plant
 from .realise import Flown, LawError, build_flown, design_for  # noqa: F401  (design_for: the CLI's design command)
 from .result import RunResult
 from .scenario import ControllerSpec, Scenario
@@ -128,11 +128,11 @@ class _LawSchedule:
         return {"link_drops": out}
 
 
-def _flown_for(scenario: Scenario, spec: ControllerSpec, plant, *, tp: float | None = None) -> Flown:
+def _flown_for(scenario: Scenario, spec: ControllerSpec, plant: Plant, *, tp: float | None = None) -> Flown:
     """A fresh :class:`Flown` for this spec on this plant (``tp`` replaces the spec's T_p)."""
     if tp is not None and spec.kind == "ptf":
         spec = dataclasses.replace(spec, tp=tp)
-    design = getattr(plant, "design", None)
+    design = plant.design
     inner_bw = None if design is None else float(design.loops["vel_xy"].bandwidth)
     accel = None
     if scenario.mujoco is not None:
@@ -140,7 +140,7 @@ def _flown_for(scenario: Scenario, spec: ControllerSpec, plant, *, tp: float | N
     return build_flown(spec, scenario, dt=plant.dt, inner_bandwidth=inner_bw, accel_max=accel)
 
 
-def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: float | None) -> dict:
+def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant: Plant, tp: float | None) -> dict:
     """Can these vehicles reach the formation by T_p from these initial states?
 
     Two conditions, both checked before the vehicles fly:
@@ -210,7 +210,7 @@ def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant, tp: floa
     return d
 
 
-def make_plant(scenario: Scenario):
+def make_plant(scenario: Scenario) -> Plant:
     if scenario.plant == "kinematic":
         return KinematicPlant(scenario)
     from .mujoco_plant import MujocoPlant  # imports mujoco only when needed
@@ -218,7 +218,8 @@ def make_plant(scenario: Scenario):
     return MujocoPlant(scenario)
 
 
-def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, before_flight=None) -> ControllerRun:
+def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None = None, *,
+                   before_flight=None) -> ControllerRun:
     """Fly one controller on a (reset) plant for the scenario's duration.
 
     On vehicles the feasibility verdict is computed before the flight; ``before_flight``,
@@ -237,8 +238,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
                        "preview_error": str(exc)}
         if before_flight is not None:
             before_flight(spec, verdict)
-    if hasattr(plant, "configure"):
-        plant.configure(smooth_command=flown.setpoint_weight_one)
+    plant.configure(smooth_command=flown.setpoint_weight_one)
     plant.reset()
     dt = plant.dt
     law, design = flown.law, flown.design
@@ -254,8 +254,8 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant=None, *, befo
     pos_s = np.empty((n_samples, N, n))
     vel_s = np.empty((n_samples, N, n))
     u_s = np.empty((n_samples, N, n))
-    sample_extras = getattr(plant, "sample_extras", None)
-    interval_extras = getattr(plant, "interval_extras", None)
+    sample_extras = plant.sample_extras
+    interval_extras = plant.interval_extras
     extras: dict[str, np.ndarray] = {}
     offsets = scenario.offsets
     energy = 0.0
