@@ -361,7 +361,7 @@ def build_swarm_xml(
         timestep="0.001",
         integrator=integrator,
         gravity=_vec([0.0, 0.0, -gravity]),
-        # No MuJoCo fluid forces: drag and wind are applied by ptf_mujoco.wind.
+        # No MuJoCo fluid forces: drag (ptf_mujoco.aero) and wind (ptf_mujoco.wind) are applied as forces.
         density="0",
         viscosity="0",
     )

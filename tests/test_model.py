@@ -65,7 +65,7 @@ def test_the_committed_model_has_a_leader_and_six_followers_with_the_agreed_name
     assert model.camera("track").bodyid == model.body("leader").id
     assert model.opt.timestep == 0.001
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    # Drag and wind belong to ptf_mujoco.wind; MuJoCo's fluid model must stay off.
+    # Drag and wind belong to ptf_mujoco.aero and ptf_mujoco.wind; MuJoCo's fluid model must stay off.
     assert model.opt.density == 0 and model.opt.viscosity == 0
 
 
