@@ -111,44 +111,9 @@ class CascadeController:
     array passed to :meth:`step` has that many rows (e.g. one instance for six
     followers in velocity mode and one for the leader in position mode).
 
-    Limits, in the order they act:
-
-    * speed: the horizontal command is scaled to norm ``<= speed_max``; the vertical
-      command is clipped to ``[-vspeed_max, vspeed_max]`` (separately, so a climb
-      command never eats horizontal speed);
-    * vertical thrust: the vertical part of the thrust vector is kept in
-      ``[min_collective_frac m g, 4 thrust_max]`` (the lower bound keeps the thrust
-      direction defined and the attitude controllable while descending);
-    * tilt: the horizontal part of the thrust vector is scaled to at most
-      ``f_z tan(tilt_max)``, so the vertical acceleration is kept and the horizontal one
-      gives way;
-    * rotors: :func:`mix`, priority collective > roll/pitch > yaw.
-
-    Velocity loop: the speed-limited command ``v_c`` passes the prefilter
-    ``v_f = (b kp s + ki) / (kp s + ki) v_c`` (``b`` the design's setpoint weight;
-    ``v_f = b v_c + (1 - b) y`` with ``y`` a first-order low-pass of ``v_c`` of time
-    constant ``kp / ki``, discretised exactly), then ``a = kp (v_f - v) + z + a_ff``,
-    ``z' = ki (v_f - v)``. This is the 2-DOF PI ``kp (b v_c - v) + ki int(v_c - v)``
-    with an integrator that holds only the disturbance (wind, drag, thrust error), not
-    a share of the command, so it can be bounded by what the limits allow.
-
-    Attitude loop: ``tau = -kp e_R - kd omega - ka tau_est + omega x J omega`` with the
-    geometric error ``e_R = vee(R_d^T R - R^T R_d) / 2`` (``sin`` of the error angle
-    times its axis; equal to the small-angle error in the linear design). The gains are
-    linear only for a couple of degrees before the rotors saturate, so for large roll/
-    pitch errors the P term is scaled down to ask for no more approach rate than
-    ``sqrt(2 alpha_b |e|)``, from which the vehicle can still brake at
-    ``alpha_b = brake_frac *`` (hover roll/pitch authority, the smaller axis). This is
-    the identity for ``|e| <= 2 alpha_b (kd/kp)^2`` (about 9 deg with the default
-    design and ``brake_frac``), so it leaves the small-signal design untouched, and it
-    keeps a large tilt command from overshooting the tilt limit.
-
-    Anti-windup: conditional integration per axis. An axis' integrator is frozen on a
-    step where that axis is limited (x, y: tilt limit or roll/pitch scaled in the mixer;
-    z: vertical thrust bound or collective clipped) *and* its error would push the
-    output further into the limit (error and desired acceleration of the same sign); it
-    is also clipped to the acceleration the limits allow. The speed limit is not an
-    actuator limit and does not freeze the integrator (it acts on the command).
+    Limits (speed, vertical thrust, tilt, rotors, in that order), the 2-DOF velocity PI,
+    the geometric attitude loop with its braking shape and the anti-windup rule are in
+    docs/inner_loop.md.
 
     Parameters
     ----------

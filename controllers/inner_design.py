@@ -252,35 +252,8 @@ def design_inner_loop(
 ) -> InnerLoopDesign:
     """Design the cascaded inner loop by pole placement on the hover linearisation.
 
-    Linear model (hover, small angles), per axis:
-
-    * attitude: ``I theta'' = tau_act``, ``tau_act' = (tau_cmd - tau_act) / motor_tau``
-      (the rotor lag, only when ``params.motor_tau > 0``);
-    * horizontal velocity: ``v' = g theta`` with ``theta_d = a_d / g``, so the plant of
-      the velocity loop is the closed attitude loop followed by an integrator;
-    * vertical velocity: ``v_z' = delta_T / m``, ``delta_T`` lagged like the torques;
-    * position: ``p' = v``;
-    * the controller's zero-order hold is a delay of ``sample_time / 2``, a first-order
-      Pade approximant in the analysis (not in the gain computation).
-
-    Why pole placement (``control.place``) rather than LQR (``control.lqr``): every
-    requirement of this cascade is a requirement on closed-loop poles -- a natural
-    frequency and damping per loop and a fixed *ratio* between the attitude and the
-    velocity bandwidth (time-scale separation). Pole placement sets these directly and
-    makes the ratio a design input; LQR would hit them only through iterated weights,
-    and its optimality (for weights chosen to hit poles anyway) buys nothing for these
-    single-input, low-order loops. The margins are then checked, not assumed.
-
-    Gains (``u = -K x`` from ``control.place``):
-
-    * attitude, state ``(angle error, rate[, rotor torque])``, torque input: poles
-      ``-zeta w +- j w sqrt(1 - zeta^2)`` at ``att_wn``/``att_zeta`` (roll,
-      pitch) or ``yaw_wn``/``yaw_zeta`` (yaw), plus ``-lag_pole`` when the rotors lag.
-      The rotor-torque state is not measured; the controller runs the rotor model on
-      its own commands (or reads the actuator state when the plant offers it);
-    * velocity, state ``(v, integral of v)``, acceleration input (ideal attitude loop):
-      poles at ``vel_wn``/``vel_zeta`` (x, y) and ``vz_wn``/``vz_zeta`` (z);
-    * position, state ``p``, velocity input (ideal velocity loop): pole ``-pos_wn``.
+    The linear model, the reasons for pole placement over LQR and the pole of every
+    loop are in docs/inner_loop.md.
 
     Parameters
     ----------
