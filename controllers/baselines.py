@@ -128,6 +128,10 @@ class TVPrescribedLaw:
         """|d u_i / d delta_i| bound per entry [1/s]: the gain cap (infinite without one)."""
         return np.full_like(delta, self.gain_cap)
 
+    def slope_at_zero(self) -> float:
+        """The largest gain the law reaches [1/s]: its cap (infinite without one)."""
+        return float(self.gain_cap)
+
 
 class LinearConsensusLaw:
     """u_i = -k delta_i: asymptotic (not finite-time) leader-following consensus."""
@@ -146,3 +150,7 @@ class LinearConsensusLaw:
     def slope(self, delta: np.ndarray) -> np.ndarray:
         """|d u_i / d delta_i| per entry: k [1/s]."""
         return np.full_like(delta, self.k)
+
+    def slope_at_zero(self) -> float:
+        """d u_i / d delta_i at consensus [1/s]: k."""
+        return self.k

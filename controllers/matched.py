@@ -15,6 +15,8 @@ is, the command's slope is zero). Pure numpy/scipy: no simulator here.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.optimize import brentq
 
@@ -33,9 +35,14 @@ def slope_budget(topology: Topology, *, inner_bandwidth: float, separation: floa
     return float(inner_bandwidth / (separation * spectral_radius(topology)))
 
 
+#: Errors [m] the slope is checked at: 0 and 4000 points from 1 um to 1 km.
+_GRID = np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 4000)])
+_GRID.flags.writeable = False
+
+
 def _grid_ok(shape, lam: float, layer: float, budget: float, speed_max: float) -> bool:
     """Whether the slope of lam * shape(., layer) stays <= budget wherever lam * u <= speed_max."""
-    d = np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 4000)])
+    d = _GRID
     u, du = shape(d, layer)
     inside = lam * u <= speed_max
     inside[0] = True
@@ -88,6 +95,18 @@ def _scale_and_share(shape, layer_for, budget: float, speed_max: float) -> tuple
 
 
 def matched_gains(kind: str, params: dict, *, slope_max: float, speed_max: float) -> dict:
+    """Gains for a law flown directly (see :func:`_matched_gains`); designed once per argument set."""
+    return dict(_matched_cached(kind, tuple(sorted(params.items())), float(slope_max), float(speed_max)))
+
+
+@lru_cache(maxsize=64)
+def _matched_cached(kind: str, params: tuple, slope_max: float, speed_max: float) -> tuple:
+    # the design bisects over a 4001-point grid (tens of ms); every flight and preview of
+    # a controller asks for the same gains
+    return tuple(_matched_gains(kind, dict(params), slope_max=slope_max, speed_max=speed_max).items())
+
+
+def _matched_gains(kind: str, params: dict, *, slope_max: float, speed_max: float) -> dict:
     """Gains for a law flown directly: its slope within ``slope_max`` [1/s] below ``speed_max`` [m/s].
 
     - ``linear``: k = slope_max.

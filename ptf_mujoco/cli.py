@@ -376,9 +376,10 @@ def _vehicle_cells(r) -> str:
     power = r.extra.get("rotor_power")
     if power is None:  # kinematic plant
         return " " + r.extra["status"] + " | n/a | n/a | n/a |"
-    energy = power["energy_J"][1:]  # vehicle 0 is the leader
-    energy = sum(energy) / len(energy)
-    peak = max(power["peak_W"][1:])
+    from .metrics import followers_rotor_energy
+
+    energy = followers_rotor_energy(power)
+    peak = max(power["peak_W"][1:])  # vehicle 0 is the leader
     return (f" {r.extra['status']} | {energy:.0f} | {peak:.0f} | "
             f"{100 * r.extra['saturation_fraction']:.1f} |")
 

@@ -148,3 +148,9 @@ def power_summary(t: np.ndarray, power: np.ndarray, names, air_density: float) -
         "peak_W": [float(x) for x in power.max(axis=0)],
         "energy_J": [float(x) for x in energy],
     }
+
+
+def followers_rotor_energy(power: dict) -> float:
+    """The followers' mean rotor energy [J] from a :func:`power_summary` (vehicle 0 is the leader)."""
+    energy = power["energy_J"][1:]
+    return float(sum(energy) / len(energy))

@@ -32,6 +32,13 @@ from dataclasses import dataclass
 import numpy as np
 from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
 from ptf_controllers.design import PTFDesign, design_ptf
+from ptf_controllers.matched import (
+    fixed_time_layer,
+    matched_at_zero,
+    matched_gains,
+    slope_budget,
+    spectral_radius,
+)
 from ptf_controllers.ptf import PTFLaw, neighbour_velocity_feedforward
 from ptf_controllers.reference import ReferenceTracking
 
@@ -131,10 +138,6 @@ def theorem1_conditions(design: PTFDesign, c: float, alpha: float) -> dict:
     phi = 0.5 * c * design.lambda_min_H_bar - design.epsilon
     return {"phi": float(phi), "alpha": float(alpha), "epsilon": float(design.epsilon),
             "holds": bool(phi > 0 and alpha > 1)}
-
-
-def _rho(scenario: Scenario) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(scenario.topology.H))))
 
 
 def leader_gain(topology) -> float:
@@ -268,13 +271,6 @@ def _law_and_realisation(spec: ControllerSpec, scenario: Scenario, *, dt: float,
 BASELINES = {"fixed_time": FixedTimeLaw, "tv_prescribed": TVPrescribedLaw, "linear": LinearConsensusLaw}
 
 
-def _slope_at_zero(law) -> float:
-    """d u_i / d delta_i at consensus [1/s] of a baseline law as built."""
-    if isinstance(law, FixedTimeLaw):
-        return float(law.slope_at_zero())
-    return float(law.slope(np.zeros(1))[0]) if isinstance(law, LinearConsensusLaw) else float(law.gain_cap)
-
-
 def reference_band(spec: ControllerSpec, scenario: Scenario) -> float:
     """The reference layer's lag behind a leader at u0_max near consensus [m] (default settle_tol / 10)."""
     return spec.reference_band if spec.reference_band is not None else 0.1 * scenario.settle_tol
@@ -290,13 +286,6 @@ def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_band
     loop's budget (:func:`ptf_controllers.matched.slope_budget`); on reference states, the
     slope at consensus equal to the PTF reference layer's, g u0_max / band.
     """
-    from ptf_controllers.matched import (
-        fixed_time_layer,
-        matched_at_zero,
-        matched_gains,
-        slope_budget,
-    )
-
     topo = scenario.topology
     params = dict(spec.params)
     flown: dict = {"realisation": spec.realisation, "gains": spec.gains}
@@ -318,11 +307,9 @@ def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_band
                 params["a1"], params["g1"], params["a"] / params["b"], slope0)
             params.update(sign="tanh", boundary_layer=float(layer))
         flown["reference_slope"] = float(slope0)
-    if spec.kind == "tv_prescribed":
-        params["dt"] = dt
-    law = BASELINES[spec.kind](topo, **params)
-    params.pop("dt", None)
-    flown.update(params=params, slope_at_zero=_slope_at_zero(law))
+    sampled = {"dt": dt} if spec.kind == "tv_prescribed" else {}  # its gain cap for the law's period
+    law = BASELINES[spec.kind](topo, **params, **sampled)
+    flown.update(params=params, slope_at_zero=float(law.slope_at_zero()))
     if spec.realisation == "direct":
         flown["feedforward"] = spec.feedforward
         return Flown(spec.kind, law, None, "direct", flown, feedforward=spec.feedforward)
@@ -336,12 +323,10 @@ def _direct(spec: ControllerSpec, scenario: Scenario, *, inner_bandwidth: float 
     design = design_for(spec, scenario)
     alpha = design.alpha[0] if spec.alpha_root == "low" else design.alpha[-1]
     c = design.c if spec.c is None else spec.c
-    rho = _rho(scenario)
+    rho = spectral_radius(scenario.topology)
     bl = spec.boundary_layer
     matched = {}
     if spec.gains == "matched":  # c and the layer from the slope budget, like the baselines'
-        from ptf_controllers.matched import matched_gains, slope_budget
-
         budget = slope_budget(scenario.topology, inner_bandwidth=inner_bandwidth, separation=spec.separation)
         g = matched_gains("ptf", {"alpha": alpha}, slope_max=budget, speed_max=scenario.mujoco.speed_max)
         c, bl = g["c"], g["boundary_layer"]
@@ -375,7 +360,7 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
     c = design.c if spec.c is None else spec.c
     g = leader_gain(topo)
     u0 = max(scenario.u0_max, 1e-3)
-    band = spec.reference_band if spec.reference_band is not None else 0.1 * scenario.settle_tol
+    band = reference_band(spec, scenario)
     # inside the tanh layer the law is linear with gain c / phi: a leader at u0 then
     # leaves a lag (phi / c) (H^-1 1)_i u0 per follower; phi puts it at ``band``
     phi = c * band / (g * u0) if spec.boundary_layer in (None, "auto") else float(spec.boundary_layer)

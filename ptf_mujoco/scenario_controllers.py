@@ -105,6 +105,30 @@ def _check_designs(file: str, specs, topology: Topology, d_max: float, u0_max: f
             raise ScenarioError(file, f"controllers[{idx}].{key}", str(exc)) from None
 
 
+#: The options of the reference realisation, each with its range and default.
+_REFERENCE_OPTIONS = {
+    "reference_fraction": lambda t: t.float("reference_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0),
+    "reference_band": lambda t: t.float("reference_band", required=False, lo=0.0, lo_open=True),
+    "track_gain": lambda t: t.float("track_gain", required=False, lo=0.0, lo_open=True),
+    "brake_fraction": lambda t: t.float("brake_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0),
+    "separation": lambda t: t.float("separation", 3.0, lo=0.0, lo_open=True),
+}
+
+
+def _reference_options(tab: _Table, real: str, keys: tuple[str, ...], *, feedforward: str | None = None) -> dict:
+    """The reference-realisation options ``keys`` of a controller table (an error for any of
+    them when it flies directly, and for a direct-realisation feed-forward when it does not)."""
+    if real != "reference":
+        for key in keys:
+            if tab.has(key):
+                raise tab.err(key, "is an option of realisation = 'reference'")
+        return {}
+    if feedforward not in (None, "none"):
+        raise tab.err("feedforward", f"'{feedforward}' is a direct-realisation option; the reference realisation "
+                      "feeds forward its own reference velocity", "none")
+    return {key: _REFERENCE_OPTIONS[key](tab) for key in keys}
+
+
 def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
     data = dict(tab.data)
     if "tp" in overrides:
@@ -147,19 +171,7 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
         if sign != "tanh":
             raise tab.err("sign", f"'{sign}' cannot drive reference states (their Euler substeps need a "
                           "bounded slope)", "tanh")
-        if ff != "none":
-            raise tab.err("feedforward", f"'{ff}' is a direct-realisation option; the reference realisation "
-                          "feeds forward its own reference velocity", "none")
-        extra.update(
-            reference_fraction=tab.float("reference_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0),
-            reference_band=tab.float("reference_band", required=False, lo=0.0, lo_open=True),
-            track_gain=tab.float("track_gain", required=False, lo=0.0, lo_open=True),
-            brake_fraction=tab.float("brake_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0),
-        )
-    else:
-        for key in ("reference_fraction", "reference_band", "track_gain", "brake_fraction"):
-            if tab.has(key):
-                raise tab.err(key, "is an option of realisation = 'reference'")
+    extra.update(_reference_options(tab, real, ("reference_fraction",) + _REFERENCE_KEYS, feedforward=ff))
     return ControllerSpec("ptf", label, tp=tp, alpha=alpha, gamma=gamma, alpha_root=root,
                           sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=sep,
                           realisation=real, **extra)
@@ -184,17 +196,8 @@ def _baseline_options(tab: _Table, kind: str, plant: str) -> dict:
             raise tab.err("sign", "'sgn' cannot drive reference states (their Euler substeps need a bounded "
                           "slope)", "tanh")
         out.update(sign="tanh" if real == "reference" or gains == "matched" else sign, boundary_layer=bl)
-    if real == "reference":
-        if ff != "none":
-            raise tab.err("feedforward", f"'{ff}' is a direct-realisation option; the reference realisation "
-                          "feeds forward its own reference velocity", "none")
-        out.update(reference_band=tab.float("reference_band", required=False, lo=0.0, lo_open=True),
-                   track_gain=tab.float("track_gain", required=False, lo=0.0, lo_open=True),
-                   brake_fraction=tab.float("brake_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0))
-    else:
-        for key in _REFERENCE_KEYS:
-            if tab.has(key):
-                raise tab.err(key, "is an option of realisation = 'reference'")
+    out.update(_reference_options(tab, real, _REFERENCE_KEYS, feedforward=ff))
+    if real == "direct":
         if plant != "mujoco" and (gains == "matched" or ff != "none"):
             key = "gains" if gains == "matched" else "feedforward"
             raise tab.err(key, "needs plant = 'mujoco' when flown directly (it comes from the inner loop)")
@@ -219,15 +222,7 @@ def _python_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
     tab = _Table(tab.file, tab.prefix, data, tuple(data))
     tp = tab.float("tp", required=False, lo=0.0, lo_open=True)
     real = tab.str("realisation", "direct", choices=("direct", "reference"))
-    extra = {}
-    if real == "reference":
-        extra.update(separation=tab.float("separation", 3.0, lo=0.0, lo_open=True),
-                     track_gain=tab.float("track_gain", required=False, lo=0.0, lo_open=True),
-                     brake_fraction=tab.float("brake_fraction", 0.5, lo=0.0, lo_open=True, hi=1.0))
-    else:
-        for key in ("separation", "track_gain", "brake_fraction"):
-            if tab.has(key):
-                raise tab.err(key, "is an option of realisation = 'reference'")
+    extra = _reference_options(tab, real, ("separation", "track_gain", "brake_fraction"))
     return ControllerSpec("python", label, tp=tp, law=law, params=dict(params), realisation=real, **extra)
 
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from .errors import PTFError, ScenarioError
 from .io import replace_durably, write_json_atomic
+from .metrics import followers_rotor_energy
 from .sweep_plan import (  # noqa: F401
     _VARY_KEYS,
     Group,
@@ -96,15 +97,6 @@ def fly(plan: Plan, sample: int, group_index: int) -> list[str]:
     return row_from_summary(plan, sample, g, s, time.perf_counter() - t0)
 
 
-def _rotor_energy(s: dict) -> float | None:
-    """The followers' mean rotor energy [J] of a run on vehicles (vehicle 0 is the leader)."""
-    power = s.get("rotor_power")
-    if not power:
-        return None
-    energy = power["energy_J"][1:]
-    return float(sum(energy) / len(energy))
-
-
 def row_from_summary(plan: Plan, sample: int, g: Group, s: dict, wall: float) -> list[str]:
     feas = s.get("feasibility") or {}
     status = s.get("status", "ok")
@@ -121,7 +113,7 @@ def row_from_summary(plan: Plan, sample: int, g: Group, s: dict, wall: float) ->
         "rms_error_after_tp": s.get("rms_error_after_tp"), "min_separation": s.get("min_separation"),
         "min_hull_separation": s.get("min_hull_separation"), "feasible": s.get("feasible"),
         "predicted_settling": feas.get("predicted_settling"), "min_feasible_tp": feas.get("min_feasible_tp"),
-        "energy": s.get("energy"), "rotor_energy": _rotor_energy(s),
+        "energy": s.get("energy"), "rotor_energy": followers_rotor_energy(s["rotor_power"]) if s.get("rotor_power") else None,
         "saturation_fraction": s.get("saturation_fraction"), "wall_s": wall,
     }
     row = [_cell(values[c]) for c in COLUMNS]

@@ -224,7 +224,7 @@ class TestOptions:
 
 
 # ============================================================================ the comparison flown
-def _fly(name: str, labels=None) -> dict:
+def _fly(name: str, labels=None) -> tuple:
     from ptf_mujoco.runner import make_plant, run_controller
     from ptf_mujoco.scenario import load_scenario
 
