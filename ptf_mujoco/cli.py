@@ -139,7 +139,7 @@ def _overrides(args) -> dict:
 
 def _design(args) -> int:
     from .errors import ScenarioError
-    from .runner import design_for
+    from .realise import design_for
     from .scenario import load_scenario
 
     overrides = _overrides(args)

@@ -43,7 +43,8 @@ from ptf_controllers.ptf import PTFLaw, neighbour_velocity_feedforward
 from ptf_controllers.reference import ReferenceTracking
 
 from .errors import SimulationError
-from .scenario import ControllerSpec, Scenario, build_python_law
+from .scenario import ControllerSpec, Scenario
+from .user_law import build_python_law
 
 
 class LawError(SimulationError):

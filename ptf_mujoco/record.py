@@ -46,18 +46,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .io import replace_durably
-from .record_data import (  # noqa: F401
+from .record_data import (
     _AXES,
     _AXIS_COLORS,
     _FOLLOWER_COLORS,
     _LEADER_COLOR,
     RecordingError,
-    _as_float,
-    _check_shape,
     _colors,
     _description,
     _ground_grid,
-    _pad3,
     _Run,
     _trail_indices,
     _validate,
@@ -65,7 +62,7 @@ from .record_data import (  # noqa: F401
     vehicle_names,
 )
 from .result import RunResult
-from .viewer import _find_viewer, view  # noqa: F401
+from .viewer import view
 
 if TYPE_CHECKING:
     import rerun as rr

@@ -20,7 +20,7 @@ from .metrics import (
     power_summary,
 )
 from .plants import KinematicPlant, Plant
-from .realise import Flown, LawError, build_flown, design_for  # noqa: F401  (design_for: the CLI's design command)
+from .realise import Flown, LawError, build_flown
 from .result import RunResult
 from .scenario import ControllerSpec, Scenario
 

@@ -23,20 +23,12 @@ else:  # pragma: no cover
 from ptf_controllers.graph import Topology, TopologyError
 
 from .errors import ScenarioError
-from .scenario_controllers import (  # noqa: F401
-    _CONTROLLER_KEYS,
-    _REALISE_KEYS,
-    _REFERENCE_KEYS,
-    _SAFETY_KEYS,
-    _baseline_options,
+from .scenario_controllers import (
     _check_designs,
     _check_python_laws,
     _controllers,
-    _one_line,
-    _ptf_spec,
-    _python_spec,
 )
-from .scenario_spec import (  # noqa: F401
+from .scenario_spec import (  # noqa: F401  (CONTROLLER_KINDS, ControllerSpec: re-exported, the scenario's types)
     CONTROLLER_KINDS,
     PLANTS,
     ControllerSpec,
@@ -48,8 +40,7 @@ from .scenario_spec import (  # noqa: F401
     Sinusoid,
     WindSpec,
 )
-from .tomltable import _is_multiple, _range_text, _Table  # noqa: F401
-from .user_law import build_python_law, resolve_law  # noqa: F401
+from .tomltable import _is_multiple, _Table
 
 
 def _sinusoid(tab: _Table | None, n: int) -> Sinusoid:

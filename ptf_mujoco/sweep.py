@@ -27,29 +27,14 @@ from pathlib import Path
 from .errors import PTFError, ScenarioError
 from .io import replace_durably, write_json_atomic
 from .metrics import followers_rotor_energy
-from .sweep_plan import (  # noqa: F401
-    _VARY_KEYS,
+from .sweep_plan import (
     Group,
     Plan,
     Sweep,
-    _blame,
     _cell,
-    _check_packing,
-    _label_of,
-    _list,
-    _packing_bound,
-    draw_all_starts,
-    draw_start,
     load_sweep,
-    sample_rng,
 )
-from .sweep_stats import (  # noqa: F401
-    Z95,
-    _column,
-    _fmt,
-    _json_inf,
-    _num,
-    _pct,
+from .sweep_stats import (  # noqa: F401  (quantiles, wilson: re-exported, the sweep's statistics)
     _plots,
     _worst,
     group_stats,

@@ -350,7 +350,9 @@ def test_view_errors_and_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 
 
 def test_find_viewer_finds_shipped_cli() -> None:
-    exe = record._find_viewer()
+    from ptf_mujoco import viewer
+
+    exe = viewer._find_viewer()
     assert exe is not None and Path(exe).is_file()
 
 
