@@ -32,7 +32,7 @@ _FOLLOWER = re.compile(r"follower(\d+)")
 
 
 def load_model(path: str | Path | None = None) -> mujoco.MjModel:
-    """Compile an MJCF file.
+    """Compile an MJCF file (a generated swarm file from its generator, see :func:`_compile`).
 
     Parameters
     ----------
@@ -60,7 +60,7 @@ def load_model(path: str | Path | None = None) -> mujoco.MjModel:
     cached = _MODEL_CACHE.get(key)
     if cached is None:
         try:
-            cached = mujoco.MjModel.from_xml_path(str(path))
+            cached = _compile(path)
         except ValueError as exc:
             detail = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
             raise ScenarioError(path, "model", f"does not compile: {detail}") from None
@@ -70,6 +70,22 @@ def load_model(path: str | Path | None = None) -> mujoco.MjModel:
 
 
 _MODEL_CACHE: dict = {}
+
+
+def _compile(path: Path) -> mujoco.MjModel:
+    """Compile ``path``; a file the swarm generator wrote, unedited, from its spec.
+
+    MuJoCo's MJCF writer keeps 6 significant digits, so the text of a generated file is
+    a rounded print of the generated model (0.358035 m for a hull radius of
+    0.35803508502... m). Compiling the generator's spec instead gives the model at full
+    precision; any other file, and a generated one edited since, compiles as written.
+    """
+    from ptf_mujoco.swarm_model import regenerate
+
+    spec = regenerate(path.read_text(encoding="utf-8", errors="replace"))
+    if spec is not None:
+        return spec.compile()
+    return mujoco.MjModel.from_xml_path(str(path))
 
 
 def _quat_to_mat(quat: np.ndarray) -> np.ndarray:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import mujoco
@@ -16,8 +14,10 @@ from ptf_mujoco.swarm_model import (
     QuadDesign,
     SwarmLayout,
     body_names,
+    build_swarm_spec,
     build_swarm_xml,
     main,
+    regenerate,
 )
 from ptf_mujoco.vehicle import SwarmIndex, load_model, swarm_params, vehicle_params
 
@@ -46,8 +46,46 @@ def _min_separation(pos: np.ndarray) -> float:
 # ---- the committed model -------------------------------------------------------------
 
 
+def _model_arrays(m: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """Every numeric array of a compiled model, by attribute name."""
+    out = {}
+    for name in dir(m):
+        value = getattr(m, name, None) if not name.startswith("_") else None
+        if isinstance(value, np.ndarray) and value.dtype.kind in "fiub":
+            out[name] = value
+    return out
+
+
 def test_the_committed_model_equals_the_generators_default_output() -> None:
     assert COMMITTED.read_text(encoding="utf-8") == build_swarm_xml()
+
+
+def test_the_committed_file_flies_as_the_generators_spec_and_its_text_rounds_it_to_six_digits() -> None:
+    exact = _model_arrays(build_swarm_spec().compile())
+    loaded = _model_arrays(load_model(COMMITTED))
+    printed = _model_arrays(mujoco.MjModel.from_xml_path(str(COMMITTED)))
+    assert exact.keys() == loaded.keys() == printed.keys()
+    for name, value in exact.items():
+        np.testing.assert_array_equal(loaded[name], value, err_msg=name)
+        # MuJoCo's writer keeps 6 significant digits: half a unit in the 6th digit is a
+        # relative 5e-6 of each number; derived arrays (quaternions from fromto) 1e-5
+        np.testing.assert_allclose(printed[name], value, rtol=1e-5, atol=1e-6, err_msg=name)
+    # the print really is rounded (else the generator's spec would not be needed)
+    assert np.max(np.abs(printed["geom_size"] - exact["geom_size"])) > 1e-9
+
+
+def test_a_generated_file_edited_by_hand_compiles_as_written(tmp_path: Path) -> None:
+    text = build_swarm_xml(2)
+    assert text.count('mass="0.325"') == 3  # leader and two frames
+    edited = tmp_path / "edited.xml"
+    edited.write_text(text.replace('mass="0.325"', 'mass="0.425"'), encoding="utf-8")
+    assert regenerate(edited.read_text(encoding="utf-8")) is None
+    # X2's 1.325 kg plus the 0.1 kg added to each frame, exact in the file
+    np.testing.assert_allclose(vehicle_params(load_model(edited)).mass, 1.425, rtol=1e-12)
+    pristine = tmp_path / "pristine.xml"
+    pristine.write_text(text, encoding="utf-8")
+    assert regenerate(text) is not None
+    assert vehicle_params(load_model(pristine)).mass == pytest.approx(1.325, rel=1e-12)
 
 
 def test_the_committed_model_has_a_leader_and_six_followers_with_the_agreed_names(
@@ -313,11 +351,10 @@ def test_the_hull_holds_frame_and_rotors_and_changes_no_mass_or_inertia(
             reach_xy = np.hypot(*g.pos[:2]) + g.size[:2].max()
             assert reach_xy <= hull.size[0] * (1 + 1e-11) and g.size[2] <= hull.size[1]
     # massless: the model without the hulls has bit for bit the same mass and inertia
-    # (the header comment holds "--", which MuJoCo's parser accepts and ElementTree's not)
-    root = ET.fromstring(re.sub(r"<!--.*?-->", "", build_swarm_xml(), flags=re.S))
-    for body in root.iter("body"):
-        body.remove(body.find(f"geom[@name='{body.get('name')}_hull']"))
-    bare = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    spec = build_swarm_spec()
+    for name in index.names:
+        spec.delete(spec.geom(f"{name}_hull"))
+    bare = spec.compile()
     assert bare.ngeom == model.ngeom - index.n_vehicles
     for attr in ("body_mass", "body_subtreemass", "body_inertia", "body_ipos", "body_iquat"):
         np.testing.assert_array_equal(getattr(bare, attr), getattr(model, attr), err_msg=attr)
