@@ -34,7 +34,7 @@ import numpy as np
 from .inner_design import LOOP_NAMES, InnerLoopDesign, LoopAnalysis, StepPrediction, design_inner_loop
 from .mixer import allocate, collective_range, mix
 from .params import VehicleParams
-from .rotation import _I1, _I2, _ROT_FORM, _VEE_M, _VEE_P, quat_to_rotmat
+from .rotation import cross, quat_to_rotmat, vee_skew
 
 __all__ = [
     "LoopAnalysis",
@@ -253,10 +253,7 @@ class CascadeController:
         # Run-time constants of step(): every per-call quantity that does not depend on
         # the state, computed once (same float operations as computing it per call).
         self._mg = mass * g
-        self._heading_psi = float("nan")  # yaw the cached heading terms below are for
-        self._heading_i1 = np.zeros((m, 3))
-        self._heading_i2 = np.zeros((m, 3))
-        self._inertia5 = np.concatenate((self._inertia, self._inertia[:2]))
+        self._heading_psi = float("nan")  # yaw the kernel's heading inputs are for
         self._alloc_rot_t = self._alloc[1:].T  # the same (strided) operand as ever
         self._mix_t_lo, self._mix_t_hi = collective_range(self._alloc_inv, self._f_lo, self._f_hi)
         self._freeze_axes = np.empty((m, 3), dtype=bool)
@@ -524,10 +521,8 @@ class CascadeController:
         if self._kernel is not None:
             return self._step_kernel(pos, vel, quat, omega, vel_cmd, dt, pos_ref, vel_ref,
                                      acc_ff, yaw_ref, rotor_thrust)
-        # Written for the per-call overhead of numpy on a handful of rows: few calls,
-        # constants cached, slices instead of fancy indexing. Every value is computed by
-        # the same floating-point operations, in the same order, as the reference
-        # formulation in the comments (the golden-trajectory test checks it).
+        # The numpy reference: the law written out plainly. The compiled kernel runs the
+        # same maths (test_cascade_kernel compares the two on every mode).
         vel = np.asarray(vel, dtype=float)
         # --- command and speed limit -------------------------------------------------
         if pos_ref is not None:
@@ -539,14 +534,11 @@ class CascadeController:
         else:
             vc = np.array(vel_cmd, dtype=float)
         smax, vsmax = self.speed_max, self.vspeed_max
-        vxy = vc[:, :2]
         h = np.hypot(vc[:, 0], vc[:, 1])
-        over_h = h > smax
-        vxy *= (smax / np.maximum(h, smax))[:, None]
-        vz = vc[:, 2]
-        vzc = np.minimum(np.maximum(vz, -vsmax), vsmax)
-        speed_limited = over_h | (vzc != vz)  # |vz| > vspeed_max
-        vz[...] = vzc
+        vc[:, :2] *= (smax / np.maximum(h, smax))[:, None]  # horizontal speed <= speed_max
+        vz = np.clip(vc[:, 2], -vsmax, vsmax)
+        speed_limited = (h > smax) | (vz != vc[:, 2])
+        vc[:, 2] = vz
 
         # --- prefilter and velocity loop ------------------------------------------------
         if dt != self._dt_cached:
@@ -563,75 +555,40 @@ class CascadeController:
 
         # --- thrust vector, vertical bound and tilt limit --------------------------------
         f = self._mass * acc
-        fz = f[:, 2]
-        fz += self._mg
-        fz_lim = np.minimum(np.maximum(fz, self._fz_lo), self._fz_hi)
-        vert_limited = fz_lim != fz
-        fz[...] = fz_lim
+        f[:, 2] += self._mg
+        fz = np.clip(f[:, 2], self._fz_lo, self._fz_hi)
+        vert_limited = fz != f[:, 2]
+        f[:, 2] = fz
         fh = np.hypot(f[:, 0], f[:, 1])
-        fh_max = fz_lim * self._tan_tilt
+        fh_max = fz * self._tan_tilt
         tilt_hit = fh > fh_max
         f[:, :2] *= (fh_max / np.maximum(fh, fh_max))[:, None]
         self._f = f
 
         # --- desired attitude: body z along f, body x in the heading plane ----------------
-        # Rows of (M, 5) buffers [a0 a1 a2 a0 a1] hold a[:, (1, 2, 0)] and a[:, (2, 0, 1)]
-        # as the slices 1:4 and 2:5, for the cross products a x b.
-        mrows = f.shape[0]
-        z5 = np.empty((mrows, 5))
-        zd = z5[:, :3]
-        np.divide(f, np.sqrt(np.einsum("mi,mi->m", f, f))[:, None], out=zd)
-        z5[:, 3:] = z5[:, :2]
-        if yaw_ref is None:
-            if self.yaw_ref != self._heading_psi:
-                self._set_heading(self.yaw_ref)
-            h_i1, h_i2 = self._heading_i1, self._heading_i2
-        else:
-            heading = np.zeros((mrows, 3))
-            heading[:, 0] = np.cos(yaw_ref)
-            heading[:, 1] = np.sin(yaw_ref)
-            h_i1, h_i2 = heading[:, _I1], heading[:, _I2]
-        y5 = np.empty((mrows, 5))
-        yd = y5[:, :3]
-        if yaw_ref is None and self._heading_psi == 0.0:
-            # zd x (1, 0, 0) = (0, zd2, -zd1): the general formula's products by the
-            # heading's exact ones and zeros, dropped (equal up to the sign of a zero)
-            y5[:, 0] = 0.0
-            y5[:, 1] = z5[:, 2]
-            np.negative(z5[:, 1], out=y5[:, 2])
-        else:
-            np.subtract(z5[:, 1:4] * h_i2, z5[:, 2:5] * h_i1, out=yd)  # zd x heading
-        yd /= np.sqrt(np.einsum("mi,mi->m", yd, yd))[:, None]
-        y5[:, 3:] = y5[:, :2]
-        rd_t = np.empty((mrows, 3, 3))  # rows are the desired body axes: R_d^T
-        np.subtract(y5[:, 1:4] * z5[:, 2:5], y5[:, 2:5] * z5[:, 1:4], out=rd_t[:, 0])  # yd x zd
-        rd_t[:, 1] = yd
-        rd_t[:, 2] = zd
+        psi = self.yaw_ref if yaw_ref is None else yaw_ref
+        heading = np.zeros_like(f)
+        heading[:, 0] = np.cos(psi)
+        heading[:, 1] = np.sin(psi)
+        zd = f / np.linalg.norm(f, axis=1, keepdims=True)
+        yd = cross(zd, heading)
+        yd /= np.linalg.norm(yd, axis=1, keepdims=True)
+        xd = cross(yd, zd)
+        rd = np.stack((xd, yd, zd), axis=2)  # columns: the desired body axes
 
         # --- attitude loop (geometric) ---------------------------------------------------
-        q = np.asarray(quat, dtype=float)
-        qq = (q[:, :, None] * q[:, None, :]).reshape(-1, 16)
-        r = qq @ _ROT_FORM
-        r /= qq[:, ::5].sum(axis=1)[:, None]  # quat_to_rotmat(quat), flattened
-        r = r.reshape(-1, 3, 3)
-        collective = np.einsum("mi,mi->m", f, r[:, :, 2])
-        e = np.matmul(rd_t, r).reshape(-1, 9)  # R_d^T R
-        # e_R = vee(R_d^T R - R^T R_d) / 2, entries (21 - 12, 02 - 20, 10 - 01)
-        e_r = 0.5 * (e[:, _VEE_P] - e[:, _VEE_M])
+        r = quat_to_rotmat(quat)
+        collective = np.einsum("mi,mi->m", f, r[:, :, 2])  # thrust along the body z axis
+        e_r = vee_skew(np.swapaxes(rd, 1, 2) @ r)  # vee(R_d^T R - R^T R_d) / 2
         omega = np.asarray(omega, dtype=float)
         # Large tilt errors: the roll/pitch P term is scaled so the rate it asks for,
         # (kp/kd) |e|, never exceeds sqrt(2 alpha_b |e|), the speed from which the
         # vehicle can still stop at alpha_b. Identity for |e| <= 2 alpha_b (kd/kp)^2.
-        e_tilt = np.sqrt(e_r[:, 0] ** 2 + e_r[:, 1] ** 2)
+        e_tilt = np.hypot(e_r[:, 0], e_r[:, 1])
         shape = np.minimum(1.0, self._brake_gain / np.sqrt(np.maximum(e_tilt, 1e-12)))
         p_term = self._kp_att * e_r
         p_term[:, :2] *= shape[:, None]
-        torque = -p_term - self._kd_att * omega
-        o5 = np.empty((mrows, 5))
-        o5[:, :3] = omega
-        o5[:, 3:] = omega[:, :2]
-        jo5 = self._inertia5 * o5
-        torque += o5[:, 1:4] * jo5[:, 2:5] - o5[:, 2:5] * jo5[:, 1:4]  # omega x J omega
+        torque = -p_term - self._kd_att * omega + cross(omega, self._inertia * omega)
         est = None
         if self._lag:
             est = self.rotor_estimate if rotor_thrust is None else np.asarray(rotor_thrust)
@@ -666,13 +623,7 @@ class CascadeController:
         return thrust, speed_limited | tilt_limited | mix_limited
 
     def _set_heading(self, psi: float) -> None:
-        """Cache the permuted heading vectors ``(cos psi, sin psi, 0)`` of a fixed yaw."""
-        heading = np.zeros((self.n_vehicles, 3))
-        heading[:, 0] = np.cos(psi)
-        heading[:, 1] = np.sin(psi)
-        self._heading_i1 = heading[:, _I1]
-        self._heading_i2 = heading[:, _I2]
+        """Put the heading ``(cos psi, sin psi)`` of a fixed yaw into the kernel's inputs."""
+        self._kv[2] = np.cos(psi)
+        self._kv[3] = np.sin(psi)
         self._heading_psi = psi
-        if self._kernel is not None:
-            self._kv[2] = heading[:, 0]
-            self._kv[3] = heading[:, 1]
