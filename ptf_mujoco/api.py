@@ -81,6 +81,7 @@ import numpy as np
 from ptf_controllers.design import PTFDesign
 
 from .errors import ScenarioError
+from .tomltable import _Table
 from .runner import ControllerRun
 from .scenario import ControllerSpec, Scenario
 
@@ -129,18 +130,16 @@ def load_scenario(path_or_name: str | Path, **overrides: Any) -> Scenario:
     from . import scenario as _sc
 
     path = _scenario_path(path_or_name)
-    unknown = sorted(set(overrides) - set(OVERRIDES))
-    if unknown:
-        raise ScenarioError(str(path), unknown[0], "unknown override", ", ".join(OVERRIDES))
-    design = {k: overrides[k] for k in ("tp", "gamma", "alpha") if overrides.get(k) is not None}
+    # The overrides are read like a table of the file: same checks, same messages
+    # (ranges are checked where each value lands, below).
+    given = _Table(str(path), "", {k: v for k, v in overrides.items() if v is not None}, OVERRIDES,
+                   what="override")
+    design = {k: given.float(k) for k in ("tp", "gamma", "alpha") if given.has(k)}
     if "gamma" in design and "alpha" in design:
-        raise ScenarioError(str(path), "gamma", "give at most one of the overrides gamma and alpha")
-    for key, val in design.items():
-        if isinstance(val, bool) or not isinstance(val, (int, float)):
-            raise ScenarioError(str(path), key, f"override must be a number, got {val!r}")
-    seed = overrides.get("seed")
+        raise given.err("gamma", "give at most one of the overrides gamma and alpha")
+    seed = given.int("seed", lo=0) if given.has("seed") else None
+    duration = given.float("duration") if given.has("duration") else None
     scenario = _sc.load_scenario(path, overrides=design or None, seed=seed)
-    duration = overrides.get("duration")
     if duration is not None:
         raw = dict(scenario.raw)
         raw["duration"] = duration

@@ -394,8 +394,9 @@ def _sweep(args) -> int:
 def _scenarios(args) -> int:
     """The shipped scenarios and sweeps, by the names `run`, `table` and `sweep` accept."""
     from . import SCENARIOS_DIR
-    from .scenario import load_scenario, shipped_files, tomllib
+    from .scenario import load_scenario, shipped_files
     from .sweep import load_sweep
+    from .tomltable import read_toml
 
     print("scenarios (ptf-mujoco run NAME):")
     for f in shipped_files():
@@ -404,7 +405,7 @@ def _scenarios(args) -> int:
         print(f"  {name:<28} {sc.plant:<9} {len(sc.controllers)} controller(s)  {sc.description}")
     print("sweeps (ptf-mujoco sweep NAME):")
     for f in shipped_files("sweeps"):
-        if "base" not in tomllib.loads(f.read_text(encoding="utf-8")):
+        if "base" not in read_toml(f)[0]:
             continue  # a base scenario kept beside the sweeps that use it
         sw = load_sweep(f)
         print(f"  {f.stem:<28} {len(sw.plan.groups)} group(s) x {sw.plan.samples} starts  {sw.description}")

@@ -10,15 +10,9 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 from ptf_controllers.graph import Topology, TopologyError
 
@@ -40,7 +34,7 @@ from .scenario_spec import (  # noqa: F401  (CONTROLLER_KINDS, ControllerSpec: r
     Sinusoid,
     WindSpec,
 )
-from .tomltable import _is_multiple, _Table
+from .tomltable import _is_multiple, _Table, read_toml
 
 
 def _sinusoid(tab: _Table | None, n: int) -> Sinusoid:
@@ -160,12 +154,7 @@ def _read_toml(path: Path, chain: tuple[Path, ...], origin: dict[str, str]) -> d
     file = str(path)
     if not path.is_file():
         raise ScenarioError(file, "", "no such scenario file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(file, "", f"not valid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(file, "", "not a UTF-8 text file") from None
+    data, _ = read_toml(path)
     base = data.pop("extends", None)
     if base is None:
         origin.update(_leaves(data, file))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import math
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError
+from .tomltable import _Table, read_toml
 from .sweep_stats import _fmt
 
 #: Draws of one follower's start before an impossible spacing is reported.
@@ -146,17 +146,11 @@ def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
         One line naming the file and the field (the sweep file, or the base or fault
         scenario that holds the bad value).
     """
-    from .scenario import _Table, load_scenario, resolve_file, tomllib
+    from .scenario import load_scenario, resolve_file
 
     path = resolve_file(path, folder="sweeps", what="sweep")
     file = str(path)
-    try:
-        text = path.read_bytes()
-        data = tomllib.loads(text.decode("utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(file, "", f"not valid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(file, "", "not a UTF-8 text file") from None
+    data, text = read_toml(path)
     top = _Table(file, "", data, _TOP_KEYS)
     name = top.str("name", path.stem)
     if not _NAME.fullmatch(name):
@@ -212,27 +206,23 @@ def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
 
     vt = top.table("vary", _VARY_KEYS, required=False) or _Table(file, "vary", {}, _VARY_KEYS)
     labels_all = tuple(_label_of(c) for c in base.raw["controllers"])
-    tps = _list(vt, "tp", float, lo=0.0) or [None]
-    graph_names = _list(vt, "graph", str) or ["base"]
+    tps = vt.list("tp", float, lo=0.0) or [None]
+    graph_names = vt.list("graph", str) or ["base"]
     for g in graph_names:
         if g not in graphs:
-            close = difflib.get_close_matches(g, list(graphs), n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise vt.err("graph", f"'{g}' is not a graph{hint}", "base or a [graphs.NAME] table: " + ", ".join(graphs))
-    ctrls = _list(vt, "controllers", str) or list(labels_all)
+            raise vt.not_one_of("graph", g, graphs, "a graph", "base or a [graphs.NAME] table: " + ", ".join(graphs))
+    ctrls = vt.list("controllers", str) or list(labels_all)
     for c in ctrls:
         if c not in labels_all:
-            close = difflib.get_close_matches(c, labels_all, n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise vt.err("controllers", f"'{c}' is not a controller label of the base{hint}", ", ".join(labels_all))
+            raise vt.not_one_of("controllers", c, labels_all, "a controller label of the base", ", ".join(labels_all))
     if tps != [None]:
         kinds = {s.label: s.kind for s in base.controllers}
         other = [c for c in ctrls if kinds[c] != "ptf"]
         if other:
             raise vt.err("tp", f"overrides the T_p of 'ptf' controllers only; {other} are not",
                          "select ptf controllers with vary.controllers")
-    seeds = _list(vt, "seed", int, lo=0) or [base.seed]
-    fault_labels = _list(vt, "faults", str) or ["base"]
+    seeds = vt.list("seed", int, lo=0) or [base.seed]
+    fault_labels = vt.list("faults", str) or ["base"]
     faults: dict = {}
     for f in fault_labels:
         if f in ("none", "base"):
@@ -262,30 +252,6 @@ def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
     return Sweep(path=file, name=name, description=description, base=str(base_path), seed=seed,
                  sha256=hashlib.sha256(text).hexdigest(), base_sha256=base.digest(), varied=varied, plan=plan,
                  leader_position=leader, slots=slots, plant=base.plant)
-
-
-def _list(tab, key: str, kind: type, lo: float | None = None) -> list | None:
-    """A non-empty list of distinct values of one type (None when the key is absent)."""
-    if not tab.has(key):
-        return None
-    v = tab.data[key]
-    what = {float: "numbers", int: "integers", str: "strings"}[kind]
-    valid = f"a non-empty list of distinct {what}" + (f" >= {lo:g}" if lo is not None else "")
-    if not isinstance(v, list) or not v:
-        raise tab.err(key, f"must be a non-empty list, got {v!r}", valid)
-    out = []
-    for x in v:
-        ok = isinstance(x, str) if kind is str else (isinstance(x, (int, float)) and not isinstance(x, bool))
-        if kind is int and not isinstance(x, int):
-            ok = False
-        if not ok or (kind is float and not math.isfinite(x)):
-            raise tab.err(key, f"{x!r} is not allowed", valid)
-        if lo is not None and (x < lo or (kind is float and x <= lo)):
-            raise tab.err(key, f"{x!r} is out of range", valid)
-        out.append(kind(x))
-    if len(set(out)) != len(out):
-        raise tab.err(key, "has repeated values", valid)
-    return out
 
 
 def _blame(exc: ScenarioError, file: str, g: Group, duration, folder: Path) -> ScenarioError:

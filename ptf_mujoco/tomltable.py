@@ -4,27 +4,61 @@ from __future__ import annotations
 
 import difflib
 import math
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import ScenarioError
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+def read_toml(path: Path) -> tuple[dict, bytes]:
+    """Parse a TOML file: its tables and its bytes; a one-line error for a bad file.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, not UTF-8 or not valid TOML.
+    """
+    file = str(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(file, "", "file not found") from None
+    except OSError as exc:
+        raise ScenarioError(file, "", f"cannot be read: {exc.strerror or exc}") from None
+    try:
+        return tomllib.loads(raw.decode("utf-8")), raw
+    except UnicodeDecodeError:
+        raise ScenarioError(file, "", "not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, "", f"not valid TOML: {exc}") from None
+
+
+def _did_you_mean(value: str, choices) -> str:
+    close = difflib.get_close_matches(value, list(choices), n=1)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
 
 # --------------------------------------------------------------------------- reader
 class _Table:
     """Typed access to one TOML table; records which keys were read."""
 
-    def __init__(self, file: str, prefix: str, data: Any, allowed: tuple[str, ...]):
+    def __init__(self, file: str, prefix: str, data: Any, allowed: tuple[str, ...], *, what: str = "key"):
         self.file, self.prefix = file, prefix
         if not isinstance(data, dict):
             raise ScenarioError(file, prefix or "(top level)", f"must be a table, got {type(data).__name__}")
         self.data = data
         for key in data:
             if key not in allowed:
-                close = difflib.get_close_matches(key, allowed, n=1)
-                hint = f"; did you mean '{close[0]}'?" if close else ""
-                raise ScenarioError(file, self.name(key), f"unknown key{hint}", ", ".join(allowed))
+                raise ScenarioError(file, self.name(key), f"unknown {what}{_did_you_mean(key, allowed)}",
+                                    ", ".join(allowed))
 
     def name(self, key: str) -> str:
         return f"{self.prefix}.{key}" if self.prefix else key
@@ -34,6 +68,10 @@ class _Table:
 
     def has(self, key: str) -> bool:
         return key in self.data
+
+    def not_one_of(self, key: str, value: str, choices, what: str, valid: str) -> ScenarioError:
+        """The error for a name under ``key`` that is none of ``choices`` (``what`` they are)."""
+        return self.err(key, f"'{value}' is not {what}{_did_you_mean(value, choices)}", valid)
 
     def table(self, key: str, allowed: tuple[str, ...], *, required: bool = True) -> "_Table | None":
         if key not in self.data:
@@ -106,6 +144,37 @@ class _Table:
         if lo is not None and np.any(arr < lo):
             raise self.err(key, "has entries out of range", f">= {lo:g}")
         return arr
+
+
+    def list(self, key: str, kind: type, lo: float | None = None) -> list | None:
+        """A non-empty list of distinct values of one type (None when the key is absent).
+
+        ``kind`` is float, int or str; ``lo`` an exclusive lower bound for floats and an
+        inclusive one for integers.
+        """
+        if key not in self.data:
+            return None
+        v = self.data[key]
+        what = {float: "numbers", int: "integers", str: "strings"}[kind]
+        valid = f"a non-empty list of distinct {what}" + (f" >= {lo:g}" if lo is not None else "")
+        if not isinstance(v, list) or not v:
+            raise self.err(key, f"must be a non-empty list, got {v!r}", valid)
+        out = []
+        for x in v:
+            if kind is str:
+                ok = isinstance(x, str)
+            elif kind is int:
+                ok = isinstance(x, int) and not isinstance(x, bool)
+            else:
+                ok = isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+            if not ok:
+                raise self.err(key, f"{x!r} is not allowed", valid)
+            if lo is not None and (x < lo or (kind is float and x <= lo)):
+                raise self.err(key, f"{x!r} is out of range", valid)
+            out.append(kind(x))
+        if len(set(out)) != len(out):
+            raise self.err(key, "has repeated values", valid)
+        return out
 
 
 def _is_multiple(value: float, base: float) -> bool:
