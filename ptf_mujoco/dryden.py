@@ -122,44 +122,10 @@ def _turbulence_axes(owner: str, direction: ArrayLike) -> np.ndarray:
 class DrydenTurbulence(WindField):
     """Dryden continuous turbulence (MIL-F-8785C / MIL-HDBK-1797), sampled exactly.
 
-    **Spectra.** MIL-F-8785C, 3.7.2.1 gives one-sided spatial power spectra
-    (Omega [rad/m], ``integral_0^inf Phi dOmega = sigma^2``)::
-
-        Phi_u(Omega) = sigma_u^2 (2 L_u / pi) / (1 + (L_u Omega)^2)
-        Phi_v(Omega) = sigma_v^2 (L_v / pi) (1 + 3 (L_v Omega)^2) / (1 + (L_v Omega)^2)^2
-        Phi_w(Omega) = sigma_w^2 (L_w / pi) (1 + 3 (L_w Omega)^2) / (1 + (L_w Omega)^2)^2
-
-    MIL-HDBK-1797 tabulates v and w with half-length scales (2 L_v for L_v here; its
-    ``1 + 12 (L_v Omega)^2`` over ``(1 + 4 (L_v Omega)^2)^2``), the same spectra.
-    The field is frozen and advected at the reference airspeed V (Taylor's hypothesis,
-    omega = V Omega, Phi(omega) = Phi(Omega) / V), which gives the shaping filters
-    (also in the MathWorks Aerospace Blockset "Dryden Wind Turbulence Model" pages)::
-
-        H_u(s) = sigma_u sqrt(2 L_u / (pi V)) / (1 + (L_u / V) s)
-        H_v(s) = sigma_v sqrt(L_v / (pi V)) (1 + sqrt(3) (L_v / V) s) / (1 + (L_v / V) s)^2
-
-    and H_w like H_v with the w parameters, so that ``|H(i omega)|^2 = Phi(omega)``.
-
-    **Noise convention.** Each filter is driven by its own Gaussian white noise n(t)
-    with *one-sided* PSD ``Phi_n(omega) = 1`` per rad/s, the convention of the one-sided
-    spectra above; equivalently ``E[n(t) n(t + tau)] = pi delta(tau)``. With it the
-    output variance is ``integral_0^inf |H(i omega)|^2 d omega = integral_0^inf
-    Phi(Omega) d Omega = sigma^2`` exactly, which the tests check on long samples.
-
-    **Discretisation.** Each filter is realised in state space (first-order lag for u;
-    for v and w two cascaded lags ``xi2 = n / (1 + T s)``, ``xi1 = xi2 / (1 + T s)``,
-    ``y = sigma sqrt(T / pi) ((1 - sqrt 3) xi1 + sqrt 3 xi2)``, T = L / V). The state is a Gauss-Markov
-    process; its samples at spacing dt obey ``x_{k+1} = Ad x_k + w_k`` with
-    ``Ad = expm(A dt)`` and ``w_k ~ N(0, Qd)``,
-    ``Qd = integral_0^dt expm(A s) B pi B^T expm(A^T s) ds``, computed with Van Loan's
-    matrix exponential (C. F. Van Loan, "Computing integrals involving the matrix
-    exponential", IEEE TAC 23(3), 1978). The initial state is drawn from the
-    stationary covariance (continuous Lyapunov equation). The sampled sequence
-    therefore has exactly the Dryden autocorrelation at every lag k dt, for any dt
-    (no Euler or Tustin error); the output is held between samples.
-
-    Analytic autocorrelations (distance xi = V tau): ``R_u = sigma_u^2 exp(-xi / L_u)``,
-    ``R_v = sigma_v^2 (1 - xi / (2 L_v)) exp(-xi / L_v)``, same for w.
+    The spectra, the noise convention and the exact discretisation (Van Loan's
+    matrix exponential, C. F. Van Loan, IEEE TAC 23(3), 1978) are derived in
+    docs/dryden.md: the sampled sequence has exactly the Dryden autocorrelation at every
+    lag k dt, for any dt; the output is held between samples.
 
     **Axes.** u is along ``direction`` (normalised), v is horizontal and lateral
     (``z x u``), w completes the right-handed triad (``u x v``, vertical and up for a
