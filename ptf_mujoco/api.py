@@ -81,9 +81,9 @@ import numpy as np
 from ptf_controllers.design import PTFDesign
 
 from .errors import ScenarioError
-from .tomltable import _Table
 from .runner import ControllerRun
 from .scenario import ControllerSpec, Scenario
+from .tomltable import _Table
 
 __all__ = ["FlightResult", "design", "fly", "load_scenario", "sweep"]
 

@@ -1,4 +1,9 @@
-"""A TOML table with one-line errors: typed getters that name the file, the field and the valid range, and suggest the closest key for an unknown one."""
+"""Read TOML files, and tables with one-line errors.
+
+Typed getters name the file, the field and the valid range, and suggest the closest key
+for an unknown one; scenario files, sweep files and the API's keyword overrides all go
+through them.
+"""
 
 from __future__ import annotations
 
@@ -144,7 +149,6 @@ class _Table:
         if lo is not None and np.any(arr < lo):
             raise self.err(key, "has entries out of range", f">= {lo:g}")
         return arr
-
 
     def list(self, key: str, kind: type, lo: float | None = None) -> list | None:
         """A non-empty list of distinct values of one type (None when the key is absent).
