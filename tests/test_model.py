@@ -398,6 +398,9 @@ def test_the_generator_builds_large_swarms_that_compile_and_step(n: int) -> None
 def test_the_generator_command_line_writes_a_swarm_without_motor_lag(tmp_path: Path) -> None:
     out = tmp_path / "three.xml"
     assert main(["--followers", "3", "--motor-tau", "0", "--out", str(out)]) == 0
+    # the header names the arguments, so the file flies as the spec it was printed from
+    spec = regenerate(out.read_text(encoding="utf-8"))
+    assert spec is not None and spec.compile().nu == 16
     m = load_model(out)
     idx = SwarmIndex.from_model(m)
     assert idx.n_followers == 3 and m.na == 0 and not idx.has_motor_dynamics
