@@ -427,6 +427,8 @@ def regenerate(text: str) -> mujoco.MjSpec | None:
     if match is None:
         return None
     followers, tau, integrator = match.groups()
+    if text.count("<body ") != int(followers) + 1:  # cheap first test: one body per vehicle
+        return None
     try:
         spec = build_swarm_spec(int(followers), QuadDesign(motor_tau=float(tau)), integrator=integrator)
     except ValueError:

@@ -80,6 +80,8 @@ def test_a_generated_file_edited_by_hand_compiles_as_written(tmp_path: Path) -> 
     edited = tmp_path / "edited.xml"
     edited.write_text(text.replace('mass="0.325"', 'mass="0.425"'), encoding="utf-8")
     assert regenerate(edited.read_text(encoding="utf-8")) is None
+    # a header edited to claim another swarm is not believed (and no huge spec is built)
+    assert regenerate(text.replace("--followers 2 ", "--followers 600000 ")) is None
     # X2's 1.325 kg plus the 0.1 kg added to each frame, exact in the file
     np.testing.assert_allclose(vehicle_params(load_model(edited)).mass, 1.425, rtol=1e-12)
     pristine = tmp_path / "pristine.xml"
