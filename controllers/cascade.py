@@ -257,8 +257,8 @@ class CascadeController:
         self._alloc_rot_t = self._alloc[1:].T  # the same (strided) operand as ever
         self._mix_t_lo, self._mix_t_hi = collective_range(self._alloc_inv, self._f_lo, self._f_hi)
         self._freeze_axes = np.empty((m, 3), dtype=bool)
-        # Backend: the compiled kernel where numba is available (same law, same float
-        # operations; see ptf_controllers.cascade_kernel), else the numpy code below.
+        # Backend: the compiled kernel where numba is available (the same law, to about
+        # 1e-14; see ptf_controllers.cascade_kernel), else the numpy code below.
         self._kernel = _load_kernel()
         self.backend = "numpy" if self._kernel is None else "numba"
         """``"numba"`` (compiled kernel) or ``"numpy"`` (reference code) runs :meth:`step`."""

@@ -3,10 +3,10 @@
 The numpy code of :class:`~ptf_controllers.cascade.CascadeController` is the reference;
 this module evaluates the same law with explicit loops over the vehicles, compiled by
 numba, so that one control update costs one call instead of about a hundred numpy
-calls. Every quantity is computed by the same floating-point operations in the same
-order as the numpy code, except the sums inside the small matrix products (quaternion
-to rotation matrix, ``R_d^T R``, the rotor-lag torque), which numpy hands to BLAS and
-which are summed left to right here; the two agree to a few ulp.
+calls. The numpy code is written plainly and this one for speed (unrolled products,
+the rotation matrix from quadratic forms over |q|^2, the heading's zeros dropped), so
+the floating-point operations differ; the two agree to about 1e-14 on one update
+(tests/test_cascade_kernel.py holds them to 1e-12) and every limit flag agrees.
 
 The module imports numba at import time; :mod:`ptf_controllers.cascade` imports it only
 when a controller is constructed with the compiled backend (so a command-line tool
@@ -184,8 +184,8 @@ def _fmax(a: float, b: float) -> float:
 def rotation_into(qpos, i, qq, r):  # pragma: no cover - compiled
     """R(q) of row ``i`` of ``qpos`` into ``r`` (3, 3), using the scratch ``qq`` (4, 4).
 
-    The quadratic forms of ``ptf_controllers.cascade._rotation_form``, their non-zero terms
-    in order, divided by |q|^2 (any non-zero norm).
+    Every entry is a quadratic form in q (``R00 = w^2 + x^2 - y^2 - z^2``,
+    ``R01 = 2 (x y - w z)``, ...), divided by |q|^2 (any non-zero norm).
     """
     for a in range(4):
         for c in range(4):

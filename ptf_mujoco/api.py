@@ -130,15 +130,19 @@ def load_scenario(path_or_name: str | Path, **overrides: Any) -> Scenario:
     from . import scenario as _sc
 
     path = _scenario_path(path_or_name)
-    # The overrides are read like a table of the file: same checks, same messages
-    # (ranges are checked where each value lands, below).
-    given = _Table(str(path), "", {k: v for k, v in overrides.items() if v is not None}, OVERRIDES,
-                   what="override")
-    design = {k: given.float(k) for k in ("tp", "gamma", "alpha") if given.has(k)}
-    if "gamma" in design and "alpha" in design:
-        raise given.err("gamma", "give at most one of the overrides gamma and alpha")
-    seed = given.int("seed", lo=0) if given.has("seed") else None
-    duration = given.float("duration") if given.has("duration") else None
+    # The overrides are read like a table of the file: same checks, same messages, the
+    # field marked "(override)" (the ranges of tp, gamma and alpha are checked where
+    # they land, in the controllers).
+    given = _Table(str(path), "", overrides, OVERRIDES, what="override")
+    present = {k for k in OVERRIDES if overrides.get(k) is not None}
+    try:
+        design = {k: given.float(k) for k in ("tp", "gamma", "alpha") if k in present}
+        if "gamma" in design and "alpha" in design:
+            raise given.err("gamma", "give at most one of the overrides gamma and alpha")
+        seed = given.int("seed", lo=0) if "seed" in present else None
+        duration = given.float("duration", lo=0.0, lo_open=True) if "duration" in present else None
+    except ScenarioError as exc:
+        raise ScenarioError(exc.file, f"{exc.field} (override)", exc.problem, exc.valid) from None
     scenario = _sc.load_scenario(path, overrides=design or None, seed=seed)
     if duration is not None:
         raw = dict(scenario.raw)

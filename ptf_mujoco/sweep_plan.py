@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError
-from .tomltable import _Table, read_toml
 from .sweep_stats import _fmt
+from .tomltable import _Table, read_toml
 
 #: Draws of one follower's start before an impossible spacing is reported.
 MAX_ATTEMPTS = 2000

@@ -82,7 +82,11 @@ def _compile(path: Path) -> mujoco.MjModel:
     """
     from ptf_mujoco.swarm_model import regenerate
 
-    spec = regenerate(path.read_text(encoding="utf-8", errors="replace"))
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise ScenarioError(path, "model", f"cannot be read: {exc.strerror or exc}") from None
+    spec = regenerate(text)
     if spec is not None:
         return spec.compile()
     return mujoco.MjModel.from_xml_path(str(path))

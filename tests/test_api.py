@@ -87,11 +87,13 @@ def test_load_scenario_overrides(base):
     ({"duration": -1.0}, "duration (override): -1 is out of range"),
     ({"duration": 6.005}, "duration (override): 6.005 s is not an integer multiple of sample_dt"),
     ({"duration": "6"}, "must be a number"),
-    ({"seed": -1}, "seed: -1 is out of range"),
+    ({"seed": -1}, "seed (override): -1 is out of range"),
+    ({"durations": None}, "durations: unknown override"),
+    ({"duration": True}, "duration (override): must be a number, got True (valid: a number > 0)"),
     ({"tp": 0.0}, "controllers[0].tp: 0 is out of range"),
-    ({"tp": "7"}, "tp: must be a number, got '7'"),
-    ({"seed": 1.5}, "seed: must be an integer, got 1.5"),
-    ({"gamma": 0.01, "alpha": 0.5}, "gamma: give at most one of the overrides gamma and alpha"),
+    ({"tp": "7"}, "tp (override): must be a number, got '7'"),
+    ({"seed": 1.5}, "seed (override): must be an integer, got 1.5"),
+    ({"gamma": 0.01, "alpha": 0.5}, "gamma (override): give at most one of the overrides gamma and alpha"),
 ])
 def test_load_scenario_bad_overrides_are_one_line_errors(kwargs, fragment):
     with pytest.raises(ScenarioError) as exc:

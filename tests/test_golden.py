@@ -3,8 +3,10 @@
 ``tests/data/golden_mujoco.npz`` holds the sampled trajectories of a few short runs
 (the hexagon scenarios cut to a few seconds) as the code produced them when the file
 was written. Optimisations of the plant, the inner loop or the run loop must reproduce
-them to ``atol = 1e-9`` with ``rtol = 0``. The aim is bit-identical results; the small
-absolute tolerance leaves room for a reordered floating-point sum. One is known: the
+them to ``atol = 1e-9`` with ``rtol = 0``. The compiled backend reproduces the file bit
+for bit; the numpy reference, written plainly rather than in the kernel's operation
+order, within about 3e-12 (rotor thrust). The small absolute tolerance leaves room for
+such reordered floating-point sums. One more is known: the
 file was written when the leader had an inner-loop controller of its own (one row),
 and the small matrix products of the attitude loop (quaternion to rotation matrix,
 rotor-lag torque) take another BLAS kernel for a single row than for the whole

@@ -117,8 +117,8 @@ def test_the_hover_keyframe_holds_every_vehicle_in_place_for_one_second_open_loo
     for _ in range(round(1.0 / model.opt.timestep)):
         mujoco.mj_step(model, data)
     assert _warnings(data) == {}
-    # Bound: the keyframe thrusts are written with 12 significant digits, so the net
-    # vertical force is at most ~5e-12 m g; over t = 1 s that moves a vehicle by
+    # Bound: the model is the generator's spec at full precision (load_model), so the
+    # keyframe thrusts are m g / 4 to round-off and the net vertical force ~5e-12 m g at most; over t = 1 s that moves a vehicle by
     # 0.5 * 5e-12 * g * t^2 ~ 3e-11 m. The geometry is exactly symmetric about the centre
     # of mass, so torques cancel to round-off, and the model has no air. 1e-6 m (and
     # 1e-6 in the quaternion) leaves four orders of magnitude for round-off, yet still
@@ -433,6 +433,19 @@ def test_a_malformed_model_file_is_a_one_line_scenario_error(tmp_path: Path) -> 
     bad.write_text("<mujoco><worldbody><geom size='x'/></worldbody></mujoco>")
     with pytest.raises(ScenarioError, match="does not compile") as err:
         load_model(bad)
+    assert "\n" not in str(err.value) and err.value.field == "model"
+
+
+def test_an_unreadable_model_file_is_a_one_line_scenario_error(tmp_path: Path, monkeypatch) -> None:
+    unreadable = tmp_path / "locked.xml"
+    unreadable.write_text(build_swarm_xml(1), encoding="utf-8")
+
+    def refuse(self, *args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "read_text", refuse)  # a test run as root reads any file
+    with pytest.raises(ScenarioError, match="cannot be read: Permission denied") as err:
+        load_model(unreadable)
     assert "\n" not in str(err.value) and err.value.field == "model"
 
 
