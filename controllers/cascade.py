@@ -285,6 +285,14 @@ class CascadeController:
         self._kzeros3 = np.zeros((m, 3))  # stands in for absent optional inputs (never read)
         self._kzeros4 = np.zeros((m, 4))
 
+    def _set_dt(self, dt: float) -> None:
+        """The exact discretisations for a step of ``dt`` [s]: command prefilter and rotor lag."""
+        if dt != self._dt_cached:
+            self._dt_cached = dt
+            self._prefilter_alpha = -np.expm1(-self._prefilter_rate * dt)
+            if self._lag:
+                self._motor_alpha = -math.expm1(-dt / float(self.params.motor_tau))
+
     def _kernel_args(self, dt: float, yaw_default: bool = True) -> tuple[np.ndarray, int]:
         """Refresh the dt- and heading-dependent kernel inputs; constants and base flags.
 
@@ -303,11 +311,7 @@ class CascadeController:
             ``F_LAG`` and ``F_HEADING_ZERO`` as they apply.
         """
         kern = self._kernel
-        if dt != self._dt_cached:  # the numpy path's coefficients, the same expressions
-            self._dt_cached = dt
-            self._prefilter_alpha = -np.expm1(-self._prefilter_rate * dt)
-            if self._lag:
-                self._motor_alpha = -math.expm1(-dt / float(self.params.motor_tau))
+        self._set_dt(dt)
         if dt != self._kpar_dt:
             kern.set_dt_coefficients(self._kpar, self._prefilter_alpha, self._motor_alpha)
             self._kpar_dt = dt
@@ -541,11 +545,7 @@ class CascadeController:
         vc[:, 2] = vz
 
         # --- prefilter and velocity loop ------------------------------------------------
-        if dt != self._dt_cached:
-            self._dt_cached = dt
-            self._prefilter_alpha = -np.expm1(-self._prefilter_rate * dt)
-            if self._lag:
-                self._motor_alpha = -math.expm1(-dt / float(self.params.motor_tau))
+        self._set_dt(dt)
         y = self.prefilter
         y += self._prefilter_alpha * (vc - y)
         err = self._b * vc + self._ob * y - vel  # b vc + (1 - b) y - v
