@@ -16,8 +16,9 @@ The comparison laws (fixed_time, tv_prescribed, linear) fly through the same two
 realisations, with the same options (feed-forward when direct, smoothing of sgn, the
 safety filter) and, with ``gains = "matched"``, gains designed from the same inner-loop
 model (:mod:`ptf_controllers.matched`). A user law (kind "python") flies directly by
-default, or through the reference realisation when it has a ``slope(delta)`` method; it is wrapped in :class:`CheckedLaw`, so that a
-law breaking the protocol ends the run as failed with a message naming it.
+default, or through the reference realisation when it has a ``slope(delta)`` method;
+it is wrapped in :class:`CheckedLaw`, so that a law breaking the protocol ends the run
+as failed with a message naming it.
 The same :class:`Flown` object serves the run loop and the feasibility preview, so the
 preview flies exactly the command the vehicles get.
 """
@@ -272,9 +273,15 @@ def _law_and_realisation(spec: ControllerSpec, scenario: Scenario, *, dt: float,
 BASELINES = {"fixed_time": FixedTimeLaw, "tv_prescribed": TVPrescribedLaw, "linear": LinearConsensusLaw}
 
 
-def reference_band(spec: ControllerSpec, scenario: Scenario) -> float:
-    """The reference layer's lag behind a leader at u0_max near consensus [m] (default settle_tol / 10)."""
-    return spec.reference_band if spec.reference_band is not None else 0.1 * scenario.settle_tol
+def _leader_lag_terms(spec: ControllerSpec, scenario: Scenario) -> tuple[float, float, float]:
+    """g = max_i (H^-1 1)_i, the leader speed u0 [m/s] (at least 1 mm/s) and the band [m].
+
+    A law linear near consensus with slope s leaves a lag g u0 / s behind the leader;
+    the reference layer's slope at consensus, g u0 / band, puts that lag at the band,
+    the spec's ``reference_band`` (default settle_tol / 10).
+    """
+    band = spec.reference_band if spec.reference_band is not None else 0.1 * scenario.settle_tol
+    return leader_gain(scenario.topology), max(scenario.u0_max, 1e-3), band
 
 
 def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwidth: float | None,
@@ -300,7 +307,8 @@ def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_band
         elif spec.kind == "fixed_time" and spec.sign == "tanh":
             params.update(sign="tanh", boundary_layer=float(spec.boundary_layer))
     else:
-        slope0 = leader_gain(topo) * max(scenario.u0_max, 1e-3) / reference_band(spec, scenario)
+        g, u0, band = _leader_lag_terms(spec, scenario)
+        slope0 = g * u0 / band
         if spec.gains == "matched":
             params = matched_at_zero(spec.kind, params, slope0=slope0)
         elif spec.kind == "fixed_time":
@@ -359,9 +367,7 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
     design = design_for(spec, scenario, tp=t_ref, d_max=0.0)  # references carry no disturbance
     alpha = design.alpha[0] if spec.alpha_root == "low" else design.alpha[-1]
     c = design.c if spec.c is None else spec.c
-    g = leader_gain(topo)
-    u0 = max(scenario.u0_max, 1e-3)
-    band = reference_band(spec, scenario)
+    g, u0, band = _leader_lag_terms(spec, scenario)
     # inside the tanh layer the law is linear with gain c / phi: a leader at u0 then
     # leaves a lag (phi / c) (H^-1 1)_i u0 per follower; phi puts it at ``band``
     phi = c * band / (g * u0) if spec.boundary_layer in (None, "auto") else float(spec.boundary_layer)
