@@ -20,6 +20,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.optimize import brentq
 
+from .baselines import sig_core
 from .graph import Topology
 
 
@@ -135,7 +136,7 @@ def _matched_gains(kind: str, params: dict, *, slope_max: float, speed_max: floa
         alpha = float(params["alpha"])
 
         def shape(d, phi):
-            return np.tanh(d / phi) + d ** alpha, 1.0 / (phi * np.cosh(np.minimum(d / phi, 300.0)) ** 2) + alpha * d ** (alpha - 1.0)
+            return np.tanh(d / phi) + d ** alpha, _tanh_slope(d, phi) + alpha * d ** (alpha - 1.0)
 
         c, share, layer = _scale_and_share(shape, lambda lam, s0: lam / s0, slope_max, speed_max)
         return {"c": c, "alpha": alpha, "boundary_layer": float(layer), "share": share}
@@ -146,18 +147,20 @@ def _matched_gains(kind: str, params: dict, *, slope_max: float, speed_max: floa
     r = a / b
 
     def shape(d, phi):
-        inner = d < phi
-        safe = np.maximum(d, phi)
-        core = np.where(inner, d * phi ** -r, safe ** (1.0 - r))
-        dcore = np.where(inner, phi ** -r, (1.0 - r) * safe ** -r)
-        u = a1 * core + b1 * d ** (1.0 + r) + g1 * np.tanh(d / phi)
-        du = a1 * dcore + b1 * (1.0 + r) * d ** r + g1 / (phi * np.cosh(np.minimum(d / phi, 300.0)) ** 2)
+        dcore = np.where(d < phi, phi ** -r, (1.0 - r) * np.maximum(d, phi) ** -r)  # of sig_core
+        u = a1 * sig_core(d, 1.0 - r, phi) + b1 * d ** (1.0 + r) + g1 * np.tanh(d / phi)
+        du = a1 * dcore + b1 * (1.0 + r) * d ** r + g1 * _tanh_slope(d, phi)
         return u, du
 
     lam, share, layer = _scale_and_share(shape, lambda lam, s0: fixed_time_layer(lam * a1, lam * g1, r, s0),
                                          slope_max, speed_max)
     return {"a": a, "b": b, "a1": lam * a1, "b1": lam * b1, "g1": lam * g1, "sign": "tanh",
             "boundary_layer": float(layer), "share": share}
+
+
+def _tanh_slope(d: np.ndarray, phi: float) -> np.ndarray:
+    """d/dd tanh(d / phi) = 1 / (phi cosh(d / phi)^2), cosh's argument capped where it overflows."""
+    return 1.0 / (phi * np.cosh(np.minimum(d / phi, 300.0)) ** 2)
 
 
 def fixed_time_layer(a1: float, g1: float, r: float, slope0: float) -> float:
