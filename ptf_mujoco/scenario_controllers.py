@@ -22,9 +22,8 @@ _REFERENCE_KEYS = ("reference_band", "track_gain", "brake_fraction")
 # the realisation options every comparison law shares (ptf_mujoco.realise)
 _REALISE_KEYS = ("realisation", "feedforward", "gains", "separation") + _REFERENCE_KEYS + _SAFETY_KEYS
 _CONTROLLER_KEYS = {
-    "ptf": ("kind", "label", "tp", "alpha", "gamma", "alpha_root", "sign", "boundary_layer",
-            "c", "feedforward", "separation", "realisation", "reference_fraction", "reference_band",
-            "track_gain", "brake_fraction", "gains") + _SAFETY_KEYS,
+    "ptf": ("kind", "label", "tp", "alpha", "gamma", "alpha_root", "sign", "boundary_layer", "c",
+            "reference_fraction") + _REALISE_KEYS,
     "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1", "sign", "boundary_layer") + _REALISE_KEYS,
     "tv_prescribed": ("kind", "label", "eta", "t_pre") + _REALISE_KEYS,
     "linear": ("kind", "label", "k") + _REALISE_KEYS,
@@ -153,10 +152,8 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
             tab.data.get("gains") != "matched":
         raise tab.err("boundary_layer", "missing: sign = 'tanh' needs a boundary layer", "a number > 0 [m] or 'auto'")
     c = tab.float("c", required=False, lo=0.0, lo_open=True)
-    ff = tab.str("feedforward", "none", choices=("none", "neighbour_velocity", "leader_state"))
-    sep = tab.float("separation", 3.0, lo=0.0, lo_open=True)
-    real = tab.str("realisation", "direct", choices=("direct", "reference"))
-    gains = tab.str("gains", "published", choices=("published", "matched"))
+    common = _realise_options(tab)
+    real, gains, ff = common["realisation"], common["gains"], common["feedforward"]
     if gains == "matched":
         if real != "direct":
             raise tab.err("gains", "'matched' is a direct-realisation option for ptf (the reference layer's "
@@ -173,17 +170,22 @@ def _ptf_spec(tab: _Table, label: str, overrides: dict) -> ControllerSpec:
                           "bounded slope)", "tanh")
     extra.update(_reference_options(tab, real, ("reference_fraction",) + _REFERENCE_KEYS, feedforward=ff))
     return ControllerSpec("ptf", label, tp=tp, alpha=alpha, gamma=gamma, alpha_root=root,
-                          sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=sep,
+                          sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=common["separation"],
                           realisation=real, **extra)
+
+
+def _realise_options(tab: _Table) -> dict:
+    """The options every law shares: realisation, gains, feed-forward (direct), separation."""
+    return dict(realisation=tab.str("realisation", "direct", choices=("direct", "reference")),
+                gains=tab.str("gains", "published", choices=("published", "matched")),
+                feedforward=tab.str("feedforward", "none", choices=("none", "neighbour_velocity", "leader_state")),
+                separation=tab.float("separation", 3.0, lo=0.0, lo_open=True))
 
 
 def _baseline_options(tab: _Table, kind: str, plant: str) -> dict:
     """The realisation options of a comparison law (fixed_time, tv_prescribed, linear)."""
-    real = tab.str("realisation", "direct", choices=("direct", "reference"))
-    gains = tab.str("gains", "published", choices=("published", "matched"))
-    ff = tab.str("feedforward", "none", choices=("none", "neighbour_velocity", "leader_state"))
-    sep = tab.float("separation", 3.0, lo=0.0, lo_open=True)
-    out = dict(realisation=real, gains=gains, feedforward=ff, separation=sep)
+    out = _realise_options(tab)
+    real, gains, ff = out["realisation"], out["gains"], out["feedforward"]
     if kind == "fixed_time":
         sign = tab.str("sign", "sgn", choices=("sgn", "tanh"))
         bl = tab.float("boundary_layer", required=False, lo=0.0, lo_open=True)
