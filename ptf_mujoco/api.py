@@ -92,13 +92,6 @@ OVERRIDES = ("tp", "gamma", "alpha", "seed", "duration")
 
 
 # --------------------------------------------------------------------------- scenarios
-def _scenario_path(path_or_name: str | Path) -> Path:
-    """A file as given, or the name of a shipped scenario (``scenario.resolve_file``)."""
-    from .scenario import resolve_file
-
-    return resolve_file(path_or_name)
-
-
 def load_scenario(path_or_name: str | Path, **overrides: Any) -> Scenario:
     """Read and validate a scenario.
 
@@ -129,7 +122,7 @@ def load_scenario(path_or_name: str | Path, **overrides: Any) -> Scenario:
     """
     from . import scenario as _sc
 
-    path = _scenario_path(path_or_name)
+    path = _sc.resolve_file(path_or_name)
     # The overrides are read like a table of the file: same checks, same messages, the
     # field marked "(override)" (the ranges of tp, gamma and alpha are checked where
     # they land, in the controllers).
@@ -143,16 +136,12 @@ def load_scenario(path_or_name: str | Path, **overrides: Any) -> Scenario:
         duration = given.float("duration", lo=0.0, lo_open=True) if "duration" in present else None
     except ScenarioError as exc:
         raise ScenarioError(exc.file, f"{exc.field} (override)", exc.problem, exc.valid) from None
-    scenario = _sc.load_scenario(path, overrides=design or None, seed=seed)
-    if duration is not None:
-        raw = dict(scenario.raw)
-        raw["duration"] = duration
-        try:
-            scenario = _sc.parse_scenario(raw, file=scenario.path, overrides=scenario.overrides or None)
-        except ScenarioError as exc:
-            field = f"{exc.field} (override)" if exc.field == "duration" else exc.field
-            raise ScenarioError(exc.file, field, exc.problem, exc.valid) from None
-    return scenario
+    try:
+        return _sc.load_scenario(path, overrides=design or None, seed=seed, duration=duration)
+    except ScenarioError as exc:
+        if exc.field == "duration" and duration is not None:  # its range: checked against sample_dt
+            raise ScenarioError(exc.file, f"{exc.field} (override)", exc.problem, exc.valid) from None
+        raise
 
 
 def _as_scenario(scenario: Scenario | str | Path) -> Scenario:

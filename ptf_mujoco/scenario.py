@@ -89,7 +89,8 @@ def resolve_file(path_or_name: str | Path, *, folder: str = "", what: str = "sce
                         f"a TOML file, or one of {names}")
 
 
-def load_scenario(path: str | Path, *, overrides: dict | None = None, seed: int | None = None) -> Scenario:
+def load_scenario(path: str | Path, *, overrides: dict | None = None, seed: int | None = None,
+                  duration: float | None = None) -> Scenario:
     """Read and validate a scenario file.
 
     Parameters
@@ -101,6 +102,8 @@ def load_scenario(path: str | Path, *, overrides: dict | None = None, seed: int 
         (``tp`` also replaces that of every "python" controller).
     seed : int, optional
         Replaces the scenario's ``seed`` (all randomness of a run derives from it).
+    duration : float, optional
+        Replaces the scenario's ``duration`` [s].
 
     Raises
     ------
@@ -111,8 +114,10 @@ def load_scenario(path: str | Path, *, overrides: dict | None = None, seed: int 
     file = str(path)
     origin: dict[str, str] = {}
     data = _read_toml(path, chain=(), origin=origin)
-    if seed is not None:
-        data["seed"] = seed
+    for key, value in (("seed", seed), ("duration", duration)):
+        if value is not None:  # given here, so an error in it names this file
+            data[key] = value
+            origin[key] = file
     try:
         return parse_scenario(data, file=file, overrides=overrides)
     except ScenarioError as exc:
