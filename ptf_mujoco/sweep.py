@@ -6,7 +6,9 @@ the varied values is a *group*; every group is flown from the same ``samples`` s
 (common random numbers: start k is drawn from (seed, k) alone). See ``docs/sweep.md``.
 
 Runs are independent, so they are flown in worker processes (``local`` backend) or as
-Ray tasks (``ray`` backend). Each finished run is appended to ``runs.csv`` at once;
+Ray tasks (``ray`` backend). A local worker warms up once (:func:`warm_up`; forked
+from the warmed-up command where that is safe, :func:`start_method`) and then takes one
+run at a time, the longest first. Each finished run is appended to ``runs.csv`` at once;
 at the end the file is rewritten in canonical order, so a finished sweep's files do
 not depend on worker timing, on the backend, or on an interruption and ``--resume``.
 """
@@ -14,6 +16,7 @@ not depend on worker timing, on the backend, or on an interruption and ``--resum
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 import os
@@ -108,6 +111,49 @@ def row_from_summary(plan: Plan, sample: int, g: Group, s: dict, wall: float) ->
 
 # --------------------------------------------------------------------------- workers
 _WORKER: dict = {}
+#: (base scenario file, controller label) pairs whose warm-up run this process has flown
+#: (a forked worker inherits the set with the rest of its parent's memory).
+_WARM: set = set()
+
+
+def warm_up(plan: Plan) -> tuple[float, int]:
+    """Pay, once in this process, what every run of ``plan`` needs and no run owns.
+
+    For each controller label the plan flies, one throw-away run of one sample period
+    (``sample_dt`` of the base) from start 0 of that label's first group: it imports the
+    plant, law, filter and verdict modules, compiles the model (``vehicle.load_model``
+    keeps it per process), designs the inner loop (``mujoco_plant.inner_loop_design``),
+    loads the numba kernels from their cache (or compiles them once) and fills any
+    other per-process cache a run reads. Its row is discarded, so the sweep's rows do not
+    depend on it. A label this process (or the process it was forked from) has warmed up
+    before is skipped.
+
+    Parameters
+    ----------
+    plan : Plan
+        The sweep's plan.
+
+    Returns
+    -------
+    seconds : float
+        Wall time spent [s] (microseconds when everything was warm already).
+    runs : int
+        Warm-up runs flown (0 when everything was warm already).
+    """
+    t0 = time.perf_counter()
+    runs = 0
+    for g in plan.groups:
+        key = (plan.base_file, g.controller)
+        if key in _WARM:
+            continue
+        _WARM.add(key)
+        try:
+            period = plan.scenario(0, g).sample_dt
+        except Exception:  # a scenario that does not build: its runs report the error
+            continue
+        fly(dataclasses.replace(plan, duration=period), 0, g.index)  # fly() turns any error into a row
+        runs += 1
+    return time.perf_counter() - t0, runs
 
 
 def _watch_parent(parent: int) -> None:
@@ -118,12 +164,18 @@ def _watch_parent(parent: int) -> None:
             os._exit(1)
 
 
-def _worker_init(plan: Plan, parent: int) -> None:
+def _worker_init(plan: Plan, parent: int, warm_q) -> None:
+    """The pool's initializer: runs once in each worker, before its first run.
+
+    Puts (pid, (warm-up [s], warm-up runs)) on ``warm_q``, whether or not the worker
+    then gets a run.
+    """
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends the pool
     _WORKER["plan"] = plan
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    warm_q.put((os.getpid(), warm_up(plan)))  # a forked worker finds it done: (~0 s, 0 runs)
 
 
 def _worker_fly(task: tuple[int, int]) -> tuple[int, int, list[str]]:
@@ -136,15 +188,99 @@ def fly_batch(plan: Plan, batch: list[tuple[int, int]]) -> list[tuple[int, int, 
     return [(k, gi, fly(plan, k, gi)) for k, gi in batch]
 
 
-def _run_local(plan: Plan, tasks, workers: int, emit) -> None:
-    if workers <= 1 or len(tasks) <= 1:
-        for k, gi in tasks:
-            emit(k, gi, fly(plan, k, gi))
-        return
+def handout_order(plan: Plan, tasks: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """``tasks`` in the order they are handed to the workers: the longest first.
+
+    Every run of a sweep flies the same duration D, and its feasibility verdict previews
+    the law over max(D, T_p); so a run costs about a D + b max(D, T_p) and a group with a
+    T_p beyond D is flown first. Runs of equal expected length keep the canonical order
+    (a stable sort). The order affects when rows arrive, never what they hold.
+
+    Parameters
+    ----------
+    plan : Plan
+        The sweep's plan.
+    tasks : list of (sample, group index)
+        The runs to fly.
+
+    Returns
+    -------
+    list of (sample, group index)
+        The same runs, reordered.
+    """
+    d = plan.duration or 0.0
+    return sorted(tasks, key=lambda t: -max(d, plan.groups[t[1]].tp or 0.0))
+
+
+def start_method() -> str:
+    """How the local backend starts its workers: ``"fork"`` where that is safe, else ``"spawn"``.
+
+    Why fork: a forked worker is a copy of its parent after :func:`warm_up` -- imports
+    (about 0.5 s), the compiled model, the inner-loop design (python-control's import and
+    the design, about 1.2 s), the numba kernels (about 0.2 s from their cache) -- so the
+    warm-up is paid once per sweep, by the parent, which needs it anyway to fly the worst
+    runs again after the sweep. Spawned workers pay it each at their start (about 2.2 s,
+    in parallel with each other), and the parent once more at the end.
+
+    Why it is safe here: fork copies only the calling thread, so it breaks a child only
+    if another thread holds a lock that the child then takes. Fork is chosen only when
+    this process runs no other Python thread (the sweep's progress bar runs without
+    tqdm's monitor thread); numpy's and scipy's OpenBLAS stop their thread pools in a
+    ``pthread_atfork`` handler; numba starts threads only for parallel kernels (the
+    project has none); MuJoCo starts none unless a thread pool is bound (none is).
+    Spawn where fork is missing (Windows) or unsafe with the system's frameworks
+    (macOS), and where other Python threads run (a program that embeds the sweep); then
+    each worker's initializer does the whole warm-up itself.
+    """
     import multiprocessing as mp
 
-    ctx = mp.get_context("spawn")  # no fork after mujoco/numba were imported
-    pool = ctx.Pool(min(workers, len(tasks)), initializer=_worker_init, initargs=(plan, os.getpid()))
+    if sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods() and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
+def _run_local(plan: Plan, tasks, workers: int, emit, *, method: str | None = None) -> dict:
+    """Fly ``tasks`` on ``workers`` processes, calling ``emit(sample, group, row)`` as each run ends.
+
+    One run at a time per worker (``imap_unordered`` with chunksize 1): a worker takes
+    the next run as soon as it hands in its last, so no worker idles while runs wait;
+    the runs are handed out longest first (:func:`handout_order`).
+
+    Parameters
+    ----------
+    plan : Plan
+        The sweep's plan.
+    tasks : list of (sample, group index)
+        The runs to fly.
+    workers : int
+        Processes; 1 (or a single task) flies them in this process.
+    emit : callable
+        Called in this process with (sample, group index, row) for every finished run.
+    method : {"fork", "spawn"}, optional
+        The workers' start method; default :func:`start_method`.
+
+    Returns
+    -------
+    dict
+        ``start_method`` (None in this process), ``parent_warm_up`` [s] (the warm-up in
+        this process before the workers were forked, or of the in-process run; None for
+        spawn) and ``workers``: per worker pid, its initializer's (warm-up [s], warm-up
+        runs flown).
+    """
+    tasks = handout_order(plan, list(tasks))
+    if workers <= 1 or len(tasks) <= 1:
+        w = warm_up(plan)
+        for k, gi in tasks:
+            emit(k, gi, fly(plan, k, gi))
+        return {"start_method": None, "parent_warm_up": w[0], "workers": {os.getpid(): w}}
+    import multiprocessing as mp
+
+    method = method or start_method()
+    parent_warm = warm_up(plan)[0] if method == "fork" else None  # the workers inherit it
+    report = {"start_method": method, "parent_warm_up": parent_warm, "workers": {}}
+    ctx = mp.get_context(method)
+    warm_q = ctx.SimpleQueue()
+    pool = ctx.Pool(min(workers, len(tasks)), initializer=_worker_init, initargs=(plan, os.getpid(), warm_q))
     try:
         for k, gi, row in pool.imap_unordered(_worker_fly, tasks, chunksize=1):
             emit(k, gi, row)
@@ -154,6 +290,11 @@ def _run_local(plan: Plan, tasks, workers: int, emit) -> None:
         raise
     finally:
         pool.join()
+    while not warm_q.empty():
+        pid, warm = warm_q.get()
+        report["workers"][pid] = warm
+    warm_q.close()
+    return report
 
 
 def _import_ray():
@@ -335,7 +476,10 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
     total = len(plan.tasks())
     from tqdm import tqdm
 
-    bar = tqdm(total=total, initial=len(kept), desc=sweep.name, unit="run", file=sys.stderr,
+    class _Bar(tqdm):
+        monitor_interval = 0  # no monitor thread: the workers may be forked while the bar exists (start_method)
+
+    bar = _Bar(total=total, initial=len(kept), desc=sweep.name, unit="run", file=sys.stderr,
                disable=not sys.stderr.isatty(), dynamic_ncols=True)
     bar.set_postfix(failed=failures)
     fh = open(csv_path, "a", encoding="utf-8", newline="")

@@ -202,16 +202,68 @@ def test_quantiles_keep_never():
     assert q == {"p50": 2.0, "p90": math.inf, "p99": math.inf, "max": math.inf}
 
 
-def test_mujoco_sweep(tmp_path):
-    out = tmp_path / "hex"
+@pytest.fixture(scope="module")
+def hexagon(tmp_path_factory) -> Path:
+    """The tiny MuJoCo sweep (2 runs of 1 s) flown once in this process (one worker)."""
+    out = tmp_path_factory.mktemp("sweep") / "hex"
     assert sw.run_sweep(SWEEPS / "tiny_hexagon.toml", out=out, workers=1, stream=io.StringIO()) == 0
-    rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))
+    return out
+
+
+def test_mujoco_sweep(hexagon):
+    rows = list(csv.DictReader(io.StringIO((hexagon / "runs.csv").read_text())))
     assert len(rows) == 2
     for r in rows:  # a run may fail (e.g. a collision): the sweep records it and goes on
         assert r["status"] in ("ok", "failed") and r["feasible"] in ("true", "false"), r
         assert r["status"] == "failed" or float(r["min_separation"]) > 0, r
-    worst = json.loads((out / "sweep.json").read_text())["groups"][0]["worst"]
-    assert (out / worst["recording"]).is_file()
+    worst = json.loads((hexagon / "sweep.json").read_text())["groups"][0]["worst"]
+    assert (hexagon / worst["recording"]).is_file()
+
+
+def test_mujoco_sweep_same_rows_with_two_workers(hexagon, tmp_path):
+    # the vehicle path (model, inner loop, kernels, verdict) in forked workers gives the
+    # rows of the in-process run to the last digit: exact equality, no tolerance
+    out = tmp_path / "hex2"
+    assert sw.run_sweep(SWEEPS / "tiny_hexagon.toml", out=out, workers=2, stream=io.StringIO()) == 0
+    assert _without_wall(out / "runs.csv") == _without_wall(hexagon / "runs.csv")
+    assert _groups(out) == _groups(hexagon)
+
+
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_workers_warm_up_once(reference, method):
+    # two runs of the tiny sweep on 2 workers, started either way
+    plan = sw.load_sweep(TINY, samples=SAMPLES).plan
+    tasks = plan.tasks()[:2]
+    rows = {}
+    report = sw._run_local(plan, tasks, 2, lambda k, gi, row: rows.__setitem__((k, gi), row), method=method)
+    expected = {(int(r[0]), i % len(plan.groups)): r  # canonical order: sample-major, then the groups
+                for i, r in enumerate(_without_wall(reference / "runs.csv")[1:3])}
+    wall = sw.COLUMNS.index("wall_s")
+    assert {key: r[:wall] + r[wall + 1:] for key, r in rows.items()} == expected  # exact, as in the file
+    assert report["start_method"] == method and len(report["workers"]) == 2  # each reports its warm-up once
+    flown = [runs for _, runs in report["workers"].values()]
+    # a forked worker inherits its parent's warm-up (no run of its own); a spawned one
+    # flies one warm-up run per controller label, in its initializer, before its first run
+    assert flown == ([0, 0] if method == "fork" else [len(plan.labels)] * 2)
+    if method == "fork":
+        assert report["parent_warm_up"] is not None
+
+
+def test_handout_longest_first():
+    plan = sw.load_sweep(TINY, samples=SAMPLES).plan
+    tasks = plan.tasks()
+    order = sw.handout_order(plan, tasks)
+    assert sorted(order) == sorted(tasks)
+    # duration 2.5 s and T_p 2.0 / 2.2 s: every verdict previews max(D, T_p) = 2.5 s, so the
+    # expected lengths tie and the canonical order stays
+    assert order == tasks
+    from dataclasses import replace
+
+    short = replace(plan, duration=2.1)  # now the T_p = 2.2 s groups preview longer: first
+    order = sw.handout_order(short, tasks)
+    tps = [plan.groups[gi].tp for _, gi in order]
+    assert tps == sorted(tps, reverse=True) and order[:len(tasks) // 2] == [t for t in tasks
+                                                                         if plan.groups[t[1]].tp == 2.2]
 
 
 def test_ray_backend_equals_local(reference, tmp_path):
