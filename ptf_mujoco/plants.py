@@ -110,7 +110,33 @@ class KinematicPlant:
         self.k += 1
         if not np.isfinite(self.follower_positions).all():
             bad = int(np.flatnonzero(~np.isfinite(self.follower_positions).all(axis=1))[0]) + 1
-            raise SimulationError(
-                f"follower{bad}: position is not finite at t = {self.t:.6g} s "
-                f"(the integration diverged; try a smaller dt)"
-            )
+            raise divergence_error(bad, self.t)
+
+    def tabulated(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The signals at every step k = 0 ... n_steps, as :meth:`step` uses them.
+
+        Returns
+        -------
+        leader : (n_steps + 1, n) ndarray
+            Leader position [m].
+        leader_velocity : (n_steps + 1, n) ndarray
+            Leader velocity [m/s].
+        disturbance : (n_steps + 1, n) ndarray
+            The followers' velocity disturbance d(t) [m/s].
+        """
+        return self._leader, self._leader_vel, self._dist
+
+    def set_state(self, k: int, follower_positions: np.ndarray, follower_velocity: np.ndarray) -> None:
+        """Put the plant at step ``k`` with these states (where a compiled flight left it).
+
+        ``follower_positions`` (N, n) [m]; ``follower_velocity`` (N, n) [m/s], over step k - 1.
+        """
+        self.k = int(k)
+        self.follower_positions = np.array(follower_positions, dtype=float)
+        self.follower_velocity = np.array(follower_velocity, dtype=float)
+
+
+def divergence_error(follower: int, t: float) -> SimulationError:
+    """The error of a run whose follower ``follower`` (1-based) left the floats at time t [s]."""
+    return SimulationError(f"follower{follower}: position is not finite at t = {t:.6g} s "
+                           f"(the integration diverged; try a smaller dt)")

@@ -226,6 +226,11 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
     when given, is called with (spec, verdict dict) then, so a caller can report an
     infeasible T_p before anything flies.
     """
+    if scenario.plant == "kinematic":  # compiled where ptf_mujoco.kinematic_kernel covers the law
+        from .kinematic_kernel import run_compiled
+
+        if (compiled := run_compiled(scenario, spec, plant)) is not None:
+            return compiled
     plant = plant if plant is not None else make_plant(scenario)
     flown = _flown_for(scenario, spec, plant)
     tp = spec.tp if spec.tp is not None else scenario.tp
