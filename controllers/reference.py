@@ -85,8 +85,11 @@ class ReferenceTracking:
         The references follow p_0 at the stiffness of the tanh layer, so without it
         position noise reaches their velocity, the feed-forward, divided by dt.
     kernel : callable, optional
-        A compiled twin of :meth:`advance` for the PTF law with tanh
-        (``reference_kernel.advance_ptf_tanh``); the numpy code here is the reference.
+        A compiled twin of :meth:`advance` for every law it has a code for
+        (``reference_kernel.advance_law``, called with ``reference_kernel.kernel_spec``
+        of the law of each interval); a law without one (exact sgn, a user law) runs in
+        numpy, the reference. With a kernel, the leader tracker and the tracking law run
+        compiled too.
     """
 
     def __init__(self, law, topology: Topology, *, h_max: float, track_gain: float,
@@ -103,11 +106,14 @@ class ReferenceTracking:
         self.leader_bandwidth = None if leader_bandwidth is None else float(leader_bandwidth)
         self._p0_est = None
         self._v0_est = None
+        self._leader_state = None  # the compiled tracker's (2 n + 1,) state
         self.kernel = kernel
         if kernel is not None:
-            from .reference_kernel import braking_gain_into
+            from .reference_kernel import braking_gain_into, kernel_spec, leader_estimate_into
 
             self._braking = braking_gain_into
+            self._kernel_spec = kernel_spec
+            self._leader_into = leader_estimate_into
         self.r = None
         self.substeps = 0
 
@@ -116,6 +122,7 @@ class ReferenceTracking:
         self.r = np.array(p_bar, dtype=float)
         self.substeps = 0
         self._p0_est = None
+        self._leader_state = None
 
     def leader_estimate(self, dt: float, p0: np.ndarray) -> np.ndarray:
         """The measured leader position through the alpha-beta tracker (or as it is).
@@ -127,6 +134,13 @@ class ReferenceTracking:
         """
         if self.leader_bandwidth is None:
             return p0
+        if self.kernel is not None:
+            p0 = np.asarray(p0, dtype=float)
+            if self._leader_state is None:
+                self._leader_state = np.zeros(2 * p0.shape[0] + 1)
+            out = np.empty(p0.shape[0])
+            self._leader_into(self._leader_state, p0, self.leader_bandwidth, float(dt), out)
+            return out
         if self._p0_est is None:
             self._p0_est = np.array(p0, dtype=float)
             self._v0_est = np.zeros_like(self._p0_est)
@@ -146,9 +160,11 @@ class ReferenceTracking:
         law = self.law if law is None else law
         start = self.r.copy()
         topo = law.topology
-        if self.kernel is not None:
-            self.substeps += self.kernel(topo.H, topo.leader_links, self.r, np.asarray(p0, dtype=float),
-                                         law.c, law.alpha, law.boundary_layer, self.h_max, dt)
+        spec = None if self.kernel is None else self._kernel_spec(law)
+        if spec is not None:
+            kind, lp = spec
+            self.substeps += self.kernel(kind, topo.H, topo.leader_links, self.r, np.asarray(p0, dtype=float),
+                                         float(t), lp, self.h_max, float(dt))
             return (self.r - start) / dt
         H, b = topo.H, topo.leader_links[:, None]
         dmax = float(np.diag(H).max())
@@ -156,6 +172,8 @@ class ReferenceTracking:
         while s < dt * (1.0 - 1e-12):
             delta = H @ r - b * p0
             steep = float(law.slope(delta).max()) * dmax
+            if steep == np.inf:
+                raise ValueError("the law's slope bound is infinite: the reference layer needs a bounded slope")
             h = min(dt - s, self.h_max, 1.0 / steep if steep > 0 else np.inf)
             r = r + h * law(t + s, r, p0)
             s += h

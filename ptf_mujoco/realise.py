@@ -206,14 +206,19 @@ class Flown:
 
 
 def _kernel_for(law):
-    """The compiled reference step for ``law``, or None (numpy, the reference code)."""
-    if not (isinstance(law, PTFLaw) and law.sign == "tanh") or os.environ.get("PTF_MUJOCO_NO_JIT"):
+    """The compiled reference step for ``law``, or None (numpy, the reference code).
+
+    Every law ``reference_kernel.kernel_spec`` has a code for (PTF and fixed-time with
+    tanh, time-varying prescribed-time, linear) gets ``reference_kernel.advance_law``;
+    exact sgn, a user law, a missing numba or ``PTF_MUJOCO_NO_JIT`` get None.
+    """
+    if os.environ.get("PTF_MUJOCO_NO_JIT"):
         return None
     try:
-        from ptf_controllers.reference_kernel import advance_ptf_tanh
+        from ptf_controllers.reference_kernel import advance_law, kernel_spec
     except ImportError:
         return None
-    return advance_ptf_tanh
+    return advance_law if kernel_spec(law) is not None else None
 
 
 def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
@@ -323,7 +328,7 @@ def _baseline(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_band
         flown["feedforward"] = spec.feedforward
         return Flown(spec.kind, law, None, "direct", flown, feedforward=spec.feedforward)
     tracker, flown["tracking"] = _tracker(spec, law, topo, dt=dt, h_max=dt, inner_bandwidth=inner_bandwidth,
-                                          accel_max=accel_max)
+                                          accel_max=accel_max, kernel=_kernel_for(law))
     return Flown(spec.kind, law, None, "reference", flown, tracker=tracker)
 
 
@@ -425,5 +430,5 @@ def _python(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_bandwi
     if spec.realisation == "direct":
         return Flown("python", law, None, "direct", flown)
     tracker, flown["tracking"] = _tracker(spec, law, topo, dt=dt, h_max=dt, inner_bandwidth=inner_bandwidth,
-                                          accel_max=accel_max)
+                                          accel_max=accel_max, kernel=_kernel_for(law))
     return Flown("python", law, None, "reference", flown, tracker=tracker)

@@ -2,7 +2,7 @@
 
 No MuJoCo here: the reference layer is checked against Theorem 1 (its states are the
 paper's single integrators), against the linearised lag formula that sets its boundary
-layer, and its compiled twin against the numpy code.
+layer, and its compiled twin, for every law it compiles, against the numpy code.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 from conftest import PAPER_B, PAPER_L
+from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
 from ptf_controllers.design import design_ptf
 from ptf_controllers.graph import Topology
 from ptf_controllers.ptf import PTFLaw
@@ -116,26 +117,6 @@ def test_reference_lag_behind_a_constant_velocity_leader_matches_the_linearised_
     assert np.abs(lag[:, 1:]).max() < 1e-12  # no motion, no lag, in the other axes
 
 
-def test_compiled_reference_step_equals_the_numpy_code():
-    pytest.importorskip("numba")
-    from ptf_controllers.reference_kernel import advance_ptf_tanh
-
-    for name in ("base", "path"):
-        topo = GRAPHS[name]
-        a, *_ = _layer(topo, tr=2.5, band=0.01, u0=2.0)
-        b, *_ = _layer(topo, tr=2.5, band=0.01, u0=2.0, kernel=advance_ptf_tanh)
-        start = np.random.default_rng(3).uniform(-6.0, 6.0, (6, 3))
-        a.reset(start)
-        b.reset(start)
-        for k in range(150):
-            p0 = np.array([0.01 * k, 0.0, 3.0])
-            wa = a(k * 0.01, 0.01, start, p0)
-            wb = b(k * 0.01, 0.01, start, p0)
-            # same expressions; H @ r is summed by BLAS in numpy and left to right here
-            assert np.allclose(wa, wb, rtol=1e-9, atol=1e-9)
-        assert a.substeps == b.substeps
-
-
 def test_leader_tracker_follows_a_constant_velocity_without_lag_and_cuts_noise():
     """The alpha-beta tracker is a type-2 loop: zero steady-state error for a ramp; with
     poles at -omega_f its position noise is sqrt((2a^2 + 2b - 3ab) / (a (4 - 2a - b))) of the
@@ -160,3 +141,218 @@ def test_leader_tracker_follows_a_constant_velocity_without_lag_and_cuts_noise()
     ratio = math.sqrt((2 * a * a + 2 * b - 3 * a * b) / (a * (4 - 2 * a - b)))
     # 5 %: the standard error of a standard deviation from ~60000 correlated samples
     assert np.std(err) == pytest.approx(0.02 * ratio, rel=0.05)
+
+
+# ------------------------------------------------------------------ compiled twins
+# The compiled reference layer (reference_kernel) runs the numpy code's float operations
+# in the same order, with two exceptions: numpy sums H @ r in BLAS (its own order, fused
+# multiply-adds) where the kernel sums left to right, and numpy's vectorised pow and tanh
+# may differ from the C library's (which the kernel calls) by an ulp or two. Each substep
+# therefore differs by rounding only. Bound, per substep, with S the largest |r|, |p0|:
+#  - delta_i: |d delta_i| <= N eps (sum_j |H_ij| |r_j| + b_i |p0|) <= 2 N eps H_ii S, and the
+#    step scales it by h s_i <= 1 / max_i H_ii: at most 2 N eps S in r;
+#  - u: an ulp or two of pow and tanh, and the step h (whose slope bound moved with delta),
+#    each a few eps of |h u| <= h s |delta| <= 2 S: 16 eps S in all, generously;
+#  - an earlier difference is not amplified: I - h S H is a non-expansion in the inf-norm
+#    for the step the substep rule picks.
+# So after K substeps the references differ by at most K (2 N + 16) eps S. The substep
+# counts are equal: a count changes only where a remainder dt - s lands within rounding
+# of dt 1e-12, the loop's end test.
+EPS = float(np.finfo(float).eps)
+
+
+def _tolerance(substeps: int, n_followers: int, scale: float) -> float:
+    """The bound above on max |r_numpy - r_compiled| [m] after ``substeps`` substeps."""
+    return substeps * (2 * n_followers + 16) * EPS * scale
+
+
+def _random_topology(rng: np.random.Generator, n: int) -> Topology:
+    """A weighted digraph on n followers with a directed spanning tree rooted at the leader.
+
+    Followers join in a random order, each receiving from the leader or from one who
+    joined before it (the tree); a quarter of the other links are added on top.
+    """
+    order = rng.permutation(n)
+    a = np.zeros((n, n))
+    b = np.zeros(n)
+    b[order[0]] = rng.uniform(0.5, 2.0)
+    for k in range(1, n):
+        parent = int(rng.integers(-1, k))  # -1: the leader
+        if parent < 0:
+            b[order[k]] = rng.uniform(0.5, 2.0)
+        else:
+            a[order[k], order[parent]] = rng.uniform(0.5, 2.0)
+    extra = rng.random((n, n)) < 0.25
+    np.fill_diagonal(extra, False)
+    a[extra] = rng.uniform(0.2, 2.0, int(extra.sum()))
+    return Topology(a, b)
+
+
+def _compilable_laws(topo: Topology, dt: float) -> dict:
+    """Every law the kernel has a code for, with the numpy special cases of pow covered."""
+    return {
+        "ptf_alpha_1.5": PTFLaw(topo, c=6.0, alpha=1.5, sign="tanh", boundary_layer=0.04),  # |d|^0.5: sqrt
+        "ptf_alpha_1.8": PTFLaw(topo, c=6.0, alpha=1.8, sign="tanh", boundary_layer=0.04),  # general pow
+        "fixed_time": FixedTimeLaw(topo, sign="tanh", boundary_layer=0.05),  # the paper's gains
+        # t_pre inside the run: the gain rises to its cap within it, then drops to zero
+        "tv_prescribed": TVPrescribedLaw(topo, eta=8.0, t_pre=0.6, dt=dt),
+        "linear": LinearConsensusLaw(topo, k=150.0),
+    }
+
+
+LAW_NAMES = sorted(_compilable_laws(GRAPHS["base"], 0.01))
+
+
+@pytest.mark.parametrize("seed", [21, 22, 23])
+@pytest.mark.parametrize("name", LAW_NAMES)
+def test_compiled_reference_layer_equals_the_numpy_code_on_random_graphs(name, seed):
+    """One law period at a time (leader tracker, references, tracking) through both backends."""
+    pytest.importorskip("numba")
+    from ptf_controllers.reference_kernel import advance_law
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 9))
+    topo = _random_topology(rng, n)
+    dt, h_max, k_track = 0.01, 0.004, 3.7  # h_max < dt: several substeps, remainders
+    law = _compilable_laws(topo, dt)[name]
+    kw = dict(h_max=h_max, track_gain=k_track, brake_accel=3.4, leader_bandwidth=14.8)
+    ref_np = ReferenceTracking(law, topo, **kw)
+    ref_jit = ReferenceTracking(law, topo, **kw, kernel=advance_law)
+    start = rng.uniform(-8.0, 8.0, (n, 3))
+    ref_np.reset(start)
+    ref_jit.reset(start)
+    p00, v0 = rng.uniform(-3.0, 3.0, 3), rng.uniform(-1.0, 1.0, 3)
+    scale = float(np.abs(start).max())
+    for k in range(100):
+        t = k * dt
+        p0 = p00 + v0 * t + rng.normal(0.0, 0.01, 3)  # a noisy leader, as measured
+        p_bar = ref_np.r + rng.normal(0.0, 0.3, (n, 3))  # vehicles off their references
+        cmd_np = ref_np(t, dt, p_bar, p0)
+        cmd_jit = ref_jit(t, dt, p_bar, p0)
+        scale = max(scale, float(np.abs(ref_np.r).max()), float(np.abs(p0).max()))
+        tol = _tolerance(ref_np.substeps, n, scale)
+        if k == 0:  # one interval
+            assert np.abs(ref_jit.r - ref_np.r).max() <= tol
+        # the command: the mean velocity 2 tol / dt, the tracking law's slope k times tol,
+        # and a few eps of the tracking correction (norm, sqrt, division)
+        assert np.abs(cmd_jit - cmd_np).max() <= 2 * tol / dt + k_track * tol + 8 * EPS * np.abs(cmd_np).max()
+        assert ref_jit.substeps == ref_np.substeps
+    assert np.abs(ref_jit.r - ref_np.r).max() <= _tolerance(ref_np.substeps, n, scale)  # many intervals
+    assert ref_np.substeps >= 300  # at least ceil(dt / h_max) = 3 substeps per interval
+    if name != "tv_prescribed":  # its capped slope, 1 / dt, never shortens a step below h_max
+        assert ref_np.substeps > 300  # the slope bound shortened some: the step rule was exercised
+    assert np.abs(ref_np.r - start).max() > 1.0  # and the references moved (metres)
+
+
+def test_compiled_advance_uses_the_graph_of_the_law_it_is_given():
+    """A dropped link changes the graph per interval: the kernel must take the law's, not the tracker's."""
+    pytest.importorskip("numba")
+    import copy
+
+    from ptf_controllers.reference_kernel import advance_law
+
+    topo = GRAPHS["base"]
+    law = FixedTimeLaw(topo, sign="tanh", boundary_layer=0.05)
+    dropped = copy.copy(law)
+    dropped.topology = topo.without_link(2, 1)  # follower 2 no longer hears follower 1
+    refs = [ReferenceTracking(law, topo, h_max=0.01, track_gain=3.7, brake_accel=3.4, kernel=kern)
+            for kern in (None, advance_law, advance_law)]
+    start = np.random.default_rng(4).uniform(-6.0, 6.0, (6, 3))
+    for ref in refs:
+        ref.reset(start)
+    p0 = np.array([1.0, -2.0, 3.0])
+    for k in range(50):
+        refs[0].advance(k * 0.01, 0.01, p0, law=dropped)
+        refs[1].advance(k * 0.01, 0.01, p0, law=dropped)
+        refs[2].advance(k * 0.01, 0.01, p0)  # the full graph, for contrast
+    tol = _tolerance(refs[0].substeps, 6, 8.0)  # |r|, |p0| stay within 6 m and 3 m
+    assert np.abs(refs[1].r - refs[0].r).max() <= tol
+    assert refs[1].substeps == refs[0].substeps
+    # follower 2 receives nobody: its reference stays where it started; on the full graph it moves
+    assert np.array_equal(refs[1].r[1], start[1])
+    assert np.abs(refs[2].r[1] - start[1]).max() > 1.0
+
+
+def test_advance_ptf_tanh_is_advance_law_with_the_ptf_code():
+    """The wrapper runs the same compiled loop: identical bits, identical counts."""
+    pytest.importorskip("numba")
+    from ptf_controllers.reference_kernel import LAW_PTF_TANH, advance_law, advance_ptf_tanh
+
+    topo = GRAPHS["path"]
+    c, alpha, phi = 4.0, 1.5, 0.02
+    r1 = np.random.default_rng(9).uniform(-5.0, 5.0, (6, 3))
+    r2 = r1.copy()
+    p0 = np.array([0.5, 0.0, 2.0])
+    n1 = advance_ptf_tanh(topo.H, topo.leader_links, r1, p0, c, alpha, phi, 0.01, 0.05)
+    n2 = advance_law(LAW_PTF_TANH, topo.H, topo.leader_links, r2, p0, 0.0, np.array([c, alpha, phi]), 0.01, 0.05)
+    assert n1 == n2 > 5  # the tanh layer's slope c / phi = 200 1/s forces steps < 5 ms
+    assert np.array_equal(r1, r2)
+
+
+def test_compiled_leader_tracker_equals_the_numpy_code_exactly():
+    """Elementwise adds and products only, in the same order, and numba compiles without fused
+    multiply-adds (no fast-math): the two trackers agree to the last bit, restarts included."""
+    pytest.importorskip("numba")
+    from ptf_controllers.reference_kernel import leader_estimate_into
+
+    topo = GRAPHS["base"]
+    ref, *_ = _layer(topo, tr=2.5, band=0.01, u0=2.0)
+    ref.leader_bandwidth = 14.8
+    state = np.zeros(7)
+    out = np.empty(3)
+    rng = np.random.default_rng(2)
+    v0 = np.array([1.5, -0.5, 0.2])
+    for k in range(600):
+        if k == 300:  # a reset: both start again at the next measurement, at rest
+            ref.reset(np.zeros((6, 3)))
+            state[:] = 0.0
+        p0 = v0 * k * 0.01 + rng.normal(0.0, 0.02, 3)
+        est = ref.leader_estimate(0.01, p0)
+        leader_estimate_into(state, p0, 14.8, 0.01, out)
+        assert np.array_equal(out, est), k
+    assert np.array_equal(state[3:6], ref._v0_est)  # the velocity estimate too
+
+
+def test_kernel_spec_names_the_compilable_laws_and_refuses_the_rest():
+    pytest.importorskip("numba")
+    from ptf_controllers.reference_kernel import (
+        LAW_FIXED_TIME,
+        LAW_LINEAR,
+        LAW_PTF_TANH,
+        LAW_TV_PRESCRIBED,
+        kernel_spec,
+    )
+
+    topo = GRAPHS["base"]
+    kind, lp = kernel_spec(PTFLaw(topo, c=2.0, alpha=1.5, sign="tanh", boundary_layer=0.1))
+    assert kind == LAW_PTF_TANH and lp.tolist() == [2.0, 1.5, 0.1]
+    kind, lp = kernel_spec(FixedTimeLaw(topo, sign="tanh", boundary_layer=0.05))
+    assert kind == LAW_FIXED_TIME and lp.tolist() == [4.0, 9.0, 1.5, 9.0, 8.0, 0.05]
+    tv = TVPrescribedLaw(topo, eta=8.0, t_pre=3.5, dt=0.01)
+    kind, lp = kernel_spec(tv)
+    assert kind == LAW_TV_PRESCRIBED and lp.tolist() == [8.0, 3.5, tv.gain_cap]
+    assert tv.gain_cap == 1.0 / (0.01 * 3.0)  # max_i H_ii = 3 on the paper's graph
+    kind, lp = kernel_spec(LinearConsensusLaw(topo, k=2.5))
+    assert kind == LAW_LINEAR and lp.tolist() == [2.5]
+
+    class Stiffer(LinearConsensusLaw):  # a subclass may change the law: not compiled
+        def __call__(self, t, p_bar, p0):
+            return 2.0 * super().__call__(t, p_bar, p0)
+
+    for law in (PTFLaw(topo, c=2.0, alpha=1.5), FixedTimeLaw(topo), Stiffer(topo)):
+        assert kernel_spec(law) is None
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_unbounded_slope_is_an_error_not_an_endless_loop(compiled):
+    """eq. 34 without a gain cap has slope bound inf: the step would be 0 s, so both backends refuse."""
+    kernel = None
+    if compiled:
+        pytest.importorskip("numba")
+        from ptf_controllers.reference_kernel import advance_law as kernel
+    topo = GRAPHS["base"]
+    law = TVPrescribedLaw(topo, eta=8.0, t_pre=3.5)
+    ref = ReferenceTracking(law, topo, h_max=0.01, track_gain=3.7, brake_accel=3.4, kernel=kernel)
+    ref.reset(np.zeros((6, 3)))
+    with pytest.raises(ValueError, match="slope bound is infinite"):
+        ref.advance(0.0, 0.01, np.ones(3))
