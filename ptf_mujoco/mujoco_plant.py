@@ -36,6 +36,7 @@ import numpy as np
 from ptf_controllers.cascade import CascadeController, position_command, quat_to_rotmat
 
 from .aero import DragModel
+from .design_cache import inner_loop_design as cached_inner_loop_design
 from .dryden import DrydenTurbulence
 from .errors import CollisionError, SimulationError
 from .scenario import Scenario
@@ -48,22 +49,14 @@ from .vehicle import (
 )
 from .wind import CompositeWind, ConstantWind, OneMinusCosineGust, SinusoidWind
 
-_DESIGN_CACHE: dict = {}
-
 
 def inner_loop_design(params, sample_time: float, options: dict | None = None):
-    """Inner-loop gains for these vehicle parameters, designed once per process."""
-    options = dict(options or {})
-    key = (params.mass, tuple(params.inertia), params.gravity, tuple(params.rotor_xy.ravel()),
-           tuple(params.yaw_coeff), params.thrust_min, params.thrust_max, params.motor_tau, sample_time,
-           tuple(sorted(options.items())))
-    if key not in _DESIGN_CACHE:
-        from ptf_controllers.cascade import (
-            design_inner_loop,  # python-control is imported here
-        )
+    """Inner-loop gains for these vehicle parameters, designed once per vehicle.
 
-        _DESIGN_CACHE[key] = design_inner_loop(params, sample_time=sample_time, **options)
-    return _DESIGN_CACHE[key]
+    Kept in memory and in the user's cache folder (:mod:`ptf_mujoco.design_cache`), so a
+    fresh process reads the design back without importing python-control.
+    """
+    return cached_inner_loop_design(params, sample_time, options)
 
 
 def build_wind(scenario: Scenario, n_vehicles: int):

@@ -5,8 +5,9 @@ phases, who hears whom, the tiled Example 1 start), its model against the swarm 
 and one flight of the whole scenario against the project's requirements: no contact, settled
 by T_p, within settle_tol after it, and a verdict that is right where it says feasible.
 
-The flight is not shortened: the scenario's 21.2 s (verdict included) take about 6-12 s with
-the compiled backend on the project's shared 2-core machine, well inside a minute.
+The flight is not shortened: the scenario's 21.2 s (verdict included) take about 4-10 s with
+the compiled backend and 22 s with numpy (PTF_MUJOCO_NO_JIT=1) on the project's shared 2-core
+machine, inside a minute either way.
 """
 
 from __future__ import annotations
