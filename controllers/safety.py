@@ -31,11 +31,17 @@ All filters share one call signature::
     v_safe = filt(p, v_nom, v0)    # p (N+1, 3) [m], v_nom (N, 3) [m/s], v0 (3,) [m/s]
 
 and leave their diagnostics in ``filt.report``. See docs/safety.md.
+
+Two backends run the same filter (``filt.backend``): ``"numba"``, the compiled twin in
+:mod:`ptf_controllers.safety_kernel` (the default where numba is importable and
+``PTF_MUJOCO_NO_JIT`` is not set), and ``"numpy"``, the code below with DAQP solving the
+QPs, which is the reference.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import daqp
@@ -51,6 +57,53 @@ HULL_DIAMETER = 2.0 * HULL_RADIUS
 #: Solver status codes of DAQP (exitflag): 1 optimal, 2 optimal with soft constraints.
 _DAQP_OK = (1, 2)
 _INF = math.inf
+
+#: Environment variable that, set to a non-empty value, selects the numpy backend.
+NO_JIT_ENV = "PTF_MUJOCO_NO_JIT"
+
+#: Layout of :meth:`SafetyFilter.kernel_config`, the constants of the compiled filter
+#: (float64, in this order). The first fourteen are the constructor's arguments as the
+#: filter holds them (``deadlock_cos`` is the cosine of ``deadlock_angle_deg``, ``sides``
+#: and the flag ``scaled`` are stored as floats); the rest are derived from them with
+#: the numpy code's own float operations, so both backends use the same values:
+#:
+#: * ``w_z``: s^2, the vertical entry of W;
+#: * ``scaled``: 1.0 when s != 1 (W is not the identity), else 0.0;
+#: * ``distance2``, ``range2``: D^2 and sensing_range^2 [m^2];
+#: * ``speed_xy``, ``speed_z``: speed_max^-2 and vspeed_max^-2 over (1 + 1e-12), the
+#:   factors of the pass-through speed test with its slack [s^2/m^2];
+#: * ``face_rho``: speed_max cos(pi / sides), the polygon's face distance [m/s];
+#: * ``escape_stall2``: escape_stall^2;
+#: * ``fallback_scale``: 1 / sqrt(fallback_weight), the slack's column in the fallback
+#:   QP written as a projection (u = sqrt(rho) t).
+KERNEL_CONFIG = (
+    "distance", "kappa", "vertical_scale", "sensing_range", "speed_max", "vspeed_max",
+    "sides", "deadlock_cos", "deadlock_stall", "deadlock_bias", "escape_stall",
+    "escape_bias", "fallback_weight", "tol",
+    "w_z", "scaled", "distance2", "range2", "speed_xy", "speed_z", "face_rho",
+    "escape_stall2", "fallback_scale",
+)  # fmt: skip
+
+
+def _load_kernel(backend: str | None):
+    """The compiled-kernel module for ``backend``, or None for the numpy reference.
+
+    ``None`` picks the kernel where numba is importable and ``NO_JIT_ENV`` is not set;
+    ``"numba"`` insists on it (ImportError without numba); ``"numpy"`` never loads it.
+    Imported at the first filter construction, not with this module, so that code that
+    never builds a filter does not pay numba's import time.
+    """
+    if backend not in (None, "numba", "numpy"):
+        raise ValueError(f"backend = {backend!r} must be None, 'numba' or 'numpy'")
+    if backend == "numpy" or (backend is None and os.environ.get(NO_JIT_ENV)):
+        return None
+    try:
+        from . import safety_kernel
+    except ImportError:
+        if backend == "numba":
+            raise
+        return None
+    return safety_kernel
 
 
 def recommended_kappa(bandwidth: float) -> float:
@@ -194,6 +247,11 @@ class SafetyFilter:
     tol : float
         Primal feasibility tolerance of the QP solver on rows normalised to unit
         normal, i.e. in m/s.
+    backend : {None, "numba", "numpy"}
+        Which code runs a call (``self.backend`` says which was chosen): the compiled
+        kernel :func:`ptf_controllers.safety_kernel.safety_filter_into` or the numpy code
+        with DAQP, the reference. None (default) takes numba where it is importable and
+        ``PTF_MUJOCO_NO_JIT`` is not set; the choice is made once, here.
 
     Notes
     -----
@@ -219,6 +277,7 @@ class SafetyFilter:
         escape_bias: float = 0.5,
         fallback_weight: float = 1e4,
         tol: float = 1e-9,
+        backend: str | None = None,
     ):
         if not distance > 0:
             raise ValueError(f"distance = {distance:g} must be > 0 m")
@@ -240,6 +299,8 @@ class SafetyFilter:
             raise ValueError(
                 f"escape_stall = {escape_stall:g} must be in [0, 1], escape_bias = {escape_bias:g} >= 0 m/s"
             )
+        if not fallback_weight > 0:
+            raise ValueError(f"fallback_weight = {fallback_weight:g} must be > 0")
         self.distance = float(distance)
         self.kappa = float(kappa)
         self.vertical_scale = float(vertical_scale)
@@ -266,6 +327,46 @@ class SafetyFilter:
         self.sensing_range = float(sensing_range)
         self._n = -1
         self.report: SafetyReport | None = None
+        self._kernel = _load_kernel(backend)
+        self.backend = "numpy" if self._kernel is None else "numba"
+        """``"numba"`` (compiled kernel) or ``"numpy"`` (reference code) runs a call."""
+        self._cfg = self.kernel_config()
+        self._counts = np.zeros(3, dtype=np.int64)
+
+    def kernel_config(self) -> np.ndarray:
+        """The constants of the compiled filter, laid out as :data:`KERNEL_CONFIG`.
+
+        Returns
+        -------
+        (K,) float64 ndarray
+            K = len(KERNEL_CONFIG); lengths in m, speeds in m/s, kappa in 1/s.
+        """
+        vals = {
+            "distance": self.distance,
+            "kappa": self.kappa,
+            "vertical_scale": self.vertical_scale,
+            "sensing_range": self.sensing_range,
+            "speed_max": self.speed_max,
+            "vspeed_max": self.vspeed_max,
+            "sides": float(self.sides),
+            "deadlock_cos": self.deadlock_cos,
+            "deadlock_stall": self.deadlock_stall,
+            "deadlock_bias": self.deadlock_bias,
+            "escape_stall": self.escape_stall,
+            "escape_bias": self.escape_bias,
+            "fallback_weight": self.fallback_weight,
+            "tol": self.tol,
+            "w_z": self.vertical_scale**2,
+            "scaled": float(self._scaled),
+            "distance2": self.distance**2,
+            "range2": self.sensing_range**2,
+            "speed_xy": self.speed_max**-2 / (1.0 + 1e-12),
+            "speed_z": self.vspeed_max**-2 / (1.0 + 1e-12),
+            "face_rho": self.speed_max * math.cos(math.pi / self.sides),
+            "escape_stall2": self.escape_stall**2,
+            "fallback_scale": 1.0 / math.sqrt(self.fallback_weight),
+        }
+        return np.array([vals[k] for k in KERNEL_CONFIG], dtype=np.float64)
 
     # ------------------------------------------------------------------ set-up per N
     def _setup(self, n: int) -> None:
@@ -331,6 +432,8 @@ class SafetyFilter:
         if n == 0:
             self.report = SafetyReport(0, self._none, 0, 0, self._none, np.empty((0, 1)))
             return v_nom.copy()
+        if self._kernel is not None:
+            return self._call_kernel(p, v_nom, v0)
         r = p[1:, None] - p  # r_ij = p_i - p_j, (N, N+1, 3)
         rw = r * self._w if self._scaled else r  # W r_ij
         d2 = np.einsum("ijk,ijk->ij", r, rw)  # ||S r_ij||^2
@@ -347,6 +450,23 @@ class SafetyFilter:
             return v_nom.copy()
         todo = (q.min(axis=1) < 0.0) | (sq.max(axis=1) > 1.0)
         return self._solve(r, rw, h, q, v_nom, v0, todo)
+
+    def _call_kernel(self, p: np.ndarray, v_nom: np.ndarray, v0: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` on the compiled kernel (numba backend), N >= 1."""
+        n = self._n
+        p = np.ascontiguousarray(p, dtype=np.float64)
+        v_nom = np.ascontiguousarray(v_nom, dtype=np.float64)
+        v0 = np.ascontiguousarray(v0, dtype=np.float64)
+        out = np.empty((n, 3))
+        h = np.empty((n, n + 1))
+        modified = np.empty(n, dtype=bool)
+        deadlock = np.empty(n, dtype=bool)
+        counts = self._counts
+        if self._kernel.safety_filter_into(p, v_nom, v0, self._cfg, out, h, modified, deadlock, counts):
+            self.report = SafetyReport(0, self._none, 0, 0, self._none, h)
+        else:
+            self.report = SafetyReport(int(counts[0]), modified, int(counts[1]), int(counts[2]), deadlock, h)
+        return out
 
     # ------------------------------------------------------------------ the QPs
     def _solve(self, r, rw, h, q, v_nom, v0, todo):

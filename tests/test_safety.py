@@ -391,7 +391,8 @@ def test_random_assembly_keeps_hulls_apart():
 
 
 def test_controllers_layering():
-    """controllers/ imports only numpy/scipy/python-control and the QP solver."""
+    """controllers/ imports only numpy/scipy/python-control and the QP solver (the
+    compiled twin, safety_kernel, is imported relatively, and only where numba is used)."""
     tree = ast.parse(Path(__file__).resolve().parent.parent.joinpath("controllers", "safety.py").read_text())
     names = set()
     for node in ast.walk(tree):
@@ -399,4 +400,4 @@ def test_controllers_layering():
             names |= {a.name.split(".")[0] for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0:
             names.add(node.module.split(".")[0])
-    assert names <= {"__future__", "math", "dataclasses", "numpy", "daqp"}, names
+    assert names <= {"__future__", "math", "os", "dataclasses", "numpy", "daqp"}, names
