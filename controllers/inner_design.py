@@ -167,6 +167,99 @@ class InnerLoopDesign:
         """Time-scale separation, attitude over velocity bandwidth [-]."""
         return self.attitude_bandwidth / self.velocity_bandwidth
 
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Every field as a flat mapping of numpy arrays (no Python objects).
+
+        The form :func:`numpy.savez` stores and :func:`numpy.load` reads back with
+        ``allow_pickle=False``; :meth:`from_arrays` inverts it bit for bit.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``att_kp`` ... ``pos_kp``: (3,) gains; ``vel_setpoint_weight``,
+            ``motor_tau``, ``sample_time``: 0-d; ``targets.names`` / ``targets.values``:
+            (T,) names and values in the mapping's order; ``loops.<field>``: (7,) one
+            entry per loop of :data:`LOOP_NAMES` (``loops.name`` the names);
+            ``step_xy.<field>``, ``step_z.<field>``: 0-d figures and the (K,) ``t``
+            and ``v`` of the predicted step.
+        """
+        out: dict[str, np.ndarray] = {}
+        for name in _GAIN_FIELDS:
+            out[name] = np.array(getattr(self, name), dtype=float)
+        for name in _SCALAR_FIELDS:
+            out[name] = np.array(float(getattr(self, name)))
+        out["targets.names"] = np.array(list(self.targets), dtype=str)
+        out["targets.values"] = np.array([float(v) for v in self.targets.values()])
+        order = list(self.loops)
+        out["loops.name"] = np.array(order, dtype=str)
+        for name in _LOOP_FIELDS:
+            out[f"loops.{name}"] = np.array([float(getattr(self.loops[k], name)) for k in order])
+        for key in ("step_xy", "step_z"):
+            step = getattr(self, key)
+            for name in _STEP_FIELDS:
+                out[f"{key}.{name}"] = np.array(getattr(step, name), dtype=float)
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> InnerLoopDesign:
+        """The design :meth:`to_arrays` was called on, from its arrays.
+
+        Parameters
+        ----------
+        arrays : Mapping[str, ndarray]
+            The output of :meth:`to_arrays` (or a file :func:`numpy.load` opened on
+            it).
+
+        Returns
+        -------
+        InnerLoopDesign
+            Equal to the original in every field, to the last bit; arrays read-only.
+
+        Raises
+        ------
+        KeyError, ValueError
+            An entry is missing or has the wrong shape.
+        """
+
+        def scalar(key: str) -> float:
+            a = np.asarray(arrays[key], dtype=float)
+            if a.shape != ():
+                raise ValueError(f"{key}: expected a scalar, got shape {a.shape}")
+            return float(a)
+
+        def vector(key: str, n: int | None = None) -> np.ndarray:
+            a = np.asarray(arrays[key], dtype=float)
+            if a.ndim != 1 or (n is not None and a.shape[0] != n):
+                raise ValueError(f"{key}: expected shape ({n if n is not None else 'K'},), got {a.shape}")
+            return _frozen(a)
+
+        names = [str(n) for n in np.asarray(arrays["targets.names"]).tolist()]
+        values = vector("targets.values", len(names))
+        order = [str(n) for n in np.asarray(arrays["loops.name"]).tolist()]
+        if sorted(order) != sorted(LOOP_NAMES):
+            raise ValueError(f"loops.name: expected the loops {LOOP_NAMES}, got {order}")
+        columns = {name: vector(f"loops.{name}", len(order)) for name in _LOOP_FIELDS}
+        loops = {
+            k: LoopAnalysis(name=k, **{name: float(columns[name][i]) for name in _LOOP_FIELDS})
+            for i, k in enumerate(order)
+        }
+        steps = {}
+        for key in ("step_xy", "step_z"):
+            t, v = vector(f"{key}.t"), vector(f"{key}.v")
+            if t.shape != v.shape:
+                raise ValueError(f"{key}: t and v differ in length ({t.shape[0]} and {v.shape[0]})")
+            steps[key] = StepPrediction(
+                **{name: scalar(f"{key}.{name}") for name in _STEP_FIELDS if name not in ("t", "v")}, t=t, v=v
+            )
+        return cls(
+            **{name: vector(name, 3) for name in _GAIN_FIELDS},
+            **{name: scalar(name) for name in _SCALAR_FIELDS},
+            targets=MappingProxyType({n: float(x) for n, x in zip(names, values)}),
+            loops=MappingProxyType(loops),
+            step_xy=steps["step_xy"],
+            step_z=steps["step_z"],
+        )
+
     def summary(self) -> str:
         """Multi-line, human-readable table of gains, loop figures and step prediction."""
         lines = ["Inner-loop gains (x, y, z):"]
@@ -205,6 +298,14 @@ class InnerLoopDesign:
                 f"{sp.overshoot:.2f} %, settling (2 %) {sp.settling_time:.3f} s"
             )
         return "\n".join(lines)
+
+
+#: The fields of :class:`InnerLoopDesign` by kind, as :meth:`InnerLoopDesign.to_arrays`
+#: stores them.
+_GAIN_FIELDS = ("att_kp", "att_kd", "att_ka", "vel_kp", "vel_ki", "pos_kp")
+_SCALAR_FIELDS = ("vel_setpoint_weight", "motor_tau", "sample_time")
+_LOOP_FIELDS = ("crossover", "bandwidth", "gain_margin_db", "phase_margin_deg", "phase_crossover")
+_STEP_FIELDS = ("rise_time", "overshoot", "settling_time", "peak", "t", "v")
 
 
 # ---------------------------------------------------------------------------------------

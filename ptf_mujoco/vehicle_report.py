@@ -61,7 +61,9 @@ def report(
 ) -> str:
     """Vehicle parameters and inner-loop design of a swarm model, as text.
 
-    The inner loop is designed with :func:`ptf_controllers.cascade.design_inner_loop`.
+    The inner loop is designed with :func:`ptf_controllers.cascade.design_inner_loop`,
+    through the design cache (:func:`ptf_mujoco.design_cache.inner_loop_design`): the
+    design a flight of this vehicle uses, computed once per vehicle.
 
     Parameters
     ----------
@@ -83,15 +85,14 @@ def report(
     ScenarioError
         The model is missing, does not compile or breaks a vehicle assumption.
     """
-    from ptf_controllers.cascade import design_inner_loop
-
+    from ptf_mujoco.design_cache import inner_loop_design
     from ptf_mujoco.vehicle import DEFAULT_MODEL, load_model, swarm_params
 
     path = Path(DEFAULT_MODEL if model_path is None else model_path)
     model = load_model(path)
     params = swarm_params(model, source=str(path))
     timestep = float(model.opt.timestep) if sample_time is None else float(sample_time)
-    design = design_inner_loop(params, sample_time=timestep, **(options or {}))
+    design = inner_loop_design(params, timestep, options)
     lines = [
         f"Model: {path}",
         "",
