@@ -34,7 +34,7 @@ else:  # pragma: no cover - Python 3.10
 
 N_RINGS, PER_RING = 4, 6
 RADII = (1.5, 3.0, 4.5, 6.0)  # m, ring k = 1..4
-#: Example 1's start (hexagon_case1) and the four shifts of its tiles [m].
+#: The shifts [m] of hexagon_case1's start (the paper's Example 1) that tile this start.
 TILE_SHIFTS = ((0.0, -1.5, 0.0), (0.0, 1.5, 0.0), (-2.5, -1.5, 0.0), (-2.5, 1.5, 0.0))
 
 
@@ -82,8 +82,10 @@ def test_the_graph_is_each_ring_hearing_its_neighbours_and_the_two_nearest_of_th
             inner = np.arange(PER_RING * (k - 1), PER_RING * k)
             dist = np.linalg.norm(off[inner, :2] - off[i, :2], axis=1)
             expected[i, inner[np.argsort(dist, kind="stable")[:2]]] = 1.0
-            # the two nearest are equally near and flank the slot (the rings are turned 30 deg)
-            assert np.sort(dist)[1] < np.sort(dist)[2] - 0.5
+            # the two nearest are equally near (to float rounding, 1e-15 m: the rings are turned
+            # 30 deg against each other, so they flank the slot), the third > 0.5 m further
+            near = np.sort(dist)
+            assert near[1] - near[0] < 1e-9 and near[2] > near[1] + 0.5
     np.testing.assert_array_equal(a, expected)
     np.testing.assert_array_equal(b, np.repeat([1.0, 0.0], [PER_RING, 18]))
     # a spanning tree rooted at the leader: breadth-first hop counts are the ring numbers
