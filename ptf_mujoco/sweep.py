@@ -208,7 +208,10 @@ def handout_order(plan: Plan, tasks: list[tuple[int, int]]) -> list[tuple[int, i
     list of (sample, group index)
         The same runs, reordered.
     """
-    d = plan.duration or 0.0
+    if not tasks:
+        return []
+    # the base's duration when the sweep keeps it (start 0 of every group was parsed by load_sweep)
+    d = plan.duration if plan.duration is not None else plan.scenario(0, plan.groups[0]).duration
     return sorted(tasks, key=lambda t: -max(d, plan.groups[t[1]].tp or 0.0))
 
 
