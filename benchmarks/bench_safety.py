@@ -13,8 +13,10 @@ that a noisy machine's drifts hit all alike:
 * **k active**: the same, with k = 1..6 followers heading for the leader at 3 m/s
   relative to it, which their leader row forbids: k QPs.
 
-It prints microseconds per call and the ratios to copy and to matmul, and the cost
-per QP, (k active - no active) / k. ``--solvers`` also times the QP of one follower
+Each filter case runs on both backends of the filter, the numpy reference (DAQP for
+the QPs) and the compiled kernel (numba), in the same loops. It prints microseconds per
+call of each, numpy / numba, the ratios to copy and to matmul, and the cost per QP,
+(k active - no active) / k. ``--solvers`` also times the QP of one follower
 (3 variables, 6 barrier rows, 4 two-sided polygon rows, a z bound) on each installed
 solver among daqp, quadprog, osqp, clarabel, proxsuite, against daqp's answer (only
 daqp is a dependency; ``pip install quadprog osqp clarabel proxsuite`` for the rest).
@@ -157,7 +159,11 @@ def main(argv=None) -> int:
     ap.add_argument("--solvers", action="store_true", help="also compare QP solvers on one follower's QP")
     args = ap.parse_args(argv)
 
-    filt = SafetyFilter()
+    filters = {"numpy": SafetyFilter(backend="numpy")}
+    try:
+        filters["numba"] = SafetyFilter(backend="numba")
+    except ImportError:
+        print("numba is not importable: the numpy backend only")
     cases = {}
     p, v_nom, v0 = formation(0)
     r = p[1:, None, :] - p[None, :, :]
@@ -166,23 +172,37 @@ def main(argv=None) -> int:
     cases["matmul"] = lambda: np.matmul(r, u)
     for k in range(7):
         pk, vk, v0k = formation(k)
-        filt(pk, vk, v0k)
-        assert int(filt.report.modified.sum()) == k, (k, filt.report)
-        cases[f"{k} active" if k else "no active"] = (lambda pk=pk, vk=vk, v0k=v0k: filt(pk, vk, v0k))
+        outs = {}
+        for backend, filt in filters.items():
+            outs[backend] = filt(pk, vk, v0k)  # the first call also compiles (or loads) the kernel
+            assert int(filt.report.modified.sum()) == k, (k, filt.report)
+            name = f"{k} active" if k else "no active"
+            cases[f"{name} {backend}"] = (lambda f=filt, pk=pk, vk=vk, v0k=v0k: f(pk, vk, v0k))
+        if "numba" in outs:
+            err = float(np.abs(outs["numba"] - outs["numpy"]).max())
+            assert err <= 1e-9, (k, err)  # tests/test_safety_kernel.py's tolerance
     best = {name: np.inf for name in cases}
     for _ in range(args.repeats):  # interleaved
         for name, fn in cases.items():
-            number = args.number // 10 if name[0].isdigit() else args.number  # QP cases are slower
+            slow = name[0].isdigit() and name.endswith("numpy")  # numpy QP cases are slower
+            number = args.number // 10 if slow else args.number
             best[name] = min(best[name], best_time(fn, number))
 
     print(f"numpy {np.__version__}, {cpu_model()}, best of {args.repeats} loops")
-    print(f"{'case':<10} {'us/call':>9} {'/ copy':>8} {'/ matmul':>9} {'us per QP':>10}")
-    for name, t in best.items():
-        per_qp = ""
-        if name[0].isdigit():
-            k = int(name[0])
-            per_qp = f"{(t - best['no active']) / k * 1e6:10.2f}"
-        print(f"{name:<10} {t * 1e6:9.2f} {t / best['copy']:8.1f} {t / best['matmul']:9.2f} {per_qp}")
+    for name in ("copy", "matmul"):
+        print(f"{name:<10} {best[name] * 1e6:9.2f} us")
+    print(f"{'case':<10} {'backend':<7} {'us/call':>9} {'/ copy':>8} {'/ matmul':>9} {'us per QP':>10}"
+          f" {'numpy / numba':>14}")
+    for k in range(7):
+        name = f"{k} active" if k else "no active"
+        for backend in filters:
+            t = best[f"{name} {backend}"]
+            per_qp = f"{(t - best[f'no active {backend}']) / k * 1e6:10.2f}" if k else " " * 10
+            ratio = ""
+            if backend == "numba":
+                ratio = f"{best[f'{name} numpy'] / t:14.1f}"
+            print(f"{name:<10} {backend:<7} {t * 1e6:9.2f} {t / best['copy']:8.1f} {t / best['matmul']:9.2f}"
+                  f" {per_qp} {ratio}")
     if args.solvers:
         solver_table(args.number)
     return 0
