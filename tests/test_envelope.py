@@ -49,16 +49,30 @@ def test_unseen_start_settles_by_tp_without_contact(sample, graph):
     assert s["min_hull_separation"] > 0.0  # MuJoCo's distance between the collision hulls
 
 
+class _CalledInfeasible(Exception):
+    """Raised from run_controller's ``before_flight`` hook: the verdict said infeasible."""
+
+
+def _fly_if_feasible(spec, verdict) -> None:
+    """Stop a run before its vehicles fly when the verdict does not promise T_p (nothing is asked of that flight)."""
+    if not verdict["feasible"]:
+        raise _CalledInfeasible
+
+
 @pytest.mark.parametrize("graph", ["base", "path"])
 def test_the_verdict_never_promises_what_the_flight_misses_at_a_tighter_tp(graph):
     """At T_p = 5 s some starts of the envelope miss (README: 97 % settle): a verdict of
-    feasible must never be one of them. Ten starts, T_p overridden to 5 s."""
+    feasible must never be one of them. Ten starts, T_p overridden to 5 s; only the
+    starts the verdict calls feasible are flown."""
     plan = _plan()
     group = next(g for g in plan.groups if g.graph == graph)
     from ptf_mujoco.scenario import parse_scenario
 
     for sample in range(10):
         sc = parse_scenario(plan.scenario_data(sample, group), file=plan.base_file, overrides={"tp": 5.0})
-        s = run_controller(sc, sc.controllers[0], make_plant(sc)).summary()
-        if s["feasible"]:
-            assert s["status"] == "ok" and s["settling_time"] <= 5.0, (sample, s["settling_time"])
+        try:
+            s = run_controller(sc, sc.controllers[0], make_plant(sc), before_flight=_fly_if_feasible).summary()
+        except _CalledInfeasible:
+            continue
+        assert s["feasible"]  # the verdict handed to before_flight is the one in the summary
+        assert s["status"] == "ok" and s["settling_time"] <= 5.0, (sample, s["settling_time"])
