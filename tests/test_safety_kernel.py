@@ -213,7 +213,8 @@ def runs():
               SafetyFilter(**kw, escape_bias=0.0, backend="numpy")) for kw in CONFIGS]
     rng = np.random.default_rng(SEED)
     cases = dict.fromkeys(
-        ("pass", "one_row", "two_rows", "three_rows", "speed", "right_hand", "escape", "fallback"), 0)
+        ("pass", "one_row", "two_rows", "three_rows", "speed", "right_hand", "trap_test", "escape",
+         "escape_down", "fallback"), 0)
     rows = []
     for make, count in FAMILIES:
         for _ in range(count):
@@ -229,7 +230,10 @@ def runs():
             if trap_tests or rr.deadlock.any() or rf.deadlock.any():
                 plain = no_escape(p, v_nom, v0), no_escape.report.deadlock.copy()
                 cases["right_hand"] += int(plain[1].sum())
-                cases["escape"] += int((np.abs(out_ref - plain[0]).max(axis=1) > CMD_TOL).sum())
+                escaped = np.abs(out_ref - plain[0]).max(axis=1) > CMD_TOL
+                cases["escape"] += int(escaped.sum())
+                cases["escape_down"] += int((escaped & (out_ref[:, 2] < v0[2])).sum())
+            cases["trap_test"] += trap_tests // 2  # two extra QPs per trap test
             cases["pass"] += rr.n_qp == 0
             cases["fallback"] += rr.n_infeasible
             if rr.n_qp and rr.n_infeasible == 0:
@@ -244,12 +248,15 @@ def runs():
 def test_every_case_occurs_often(runs):
     """The draws exercise every branch of the filter a meaningful number of times.
     Measured with SEED: 1357 states pass through; followers with one, two and three
-    active rows 9340, 3543, 595; speed set binding 12210; right-hand bias 2357; escape
-    taken 510; fallback 994. The bounds leave room for a change of the draws."""
+    active rows 9340, 3543, 595; speed set binding 12210; right-hand bias 2357; trap
+    tests 534, of which 510 take the escape (148 of them downwards) and 24 keep the
+    first answer; fallback 994. The bounds leave room for a change of the draws."""
     _, cases = runs
     for name, least in (("pass", 1000), ("one_row", 1000), ("two_rows", 500), ("three_rows", 100),
-                        ("speed", 1000), ("right_hand", 500), ("escape", 200), ("fallback", 500)):
+                        ("speed", 1000), ("right_hand", 500), ("escape", 200), ("escape_down", 50),
+                        ("fallback", 500)):
         assert cases[name] >= least, cases
+    assert cases["trap_test"] - cases["escape"] >= 10, cases  # traps that keep the first answer
 
 
 def test_commands_agree_with_the_daqp_reference(runs):
@@ -287,6 +294,50 @@ def test_reports_agree_with_the_daqp_reference(runs):
             assert not plain[1][differ].any()  # not the right-hand rule: that one is exact
     # measured: none in these 10,000 states, 4 in 20,000 states of another draw
     assert ties <= N_STATES // 1000, ties
+
+
+def edge_states():
+    """States the random draws hit with probability zero."""
+    far = spread(np.random.default_rng(11), 6)
+    v0 = np.array([0.7, -0.4, 0.1])
+    ang = np.linspace(0.0, 2 * np.pi, 6, endpoint=False)
+    on_disc = np.stack([6.0 * np.cos(ang), 6.0 * np.sin(ang), [3.0, -3.0, 0.0, 3.0, -3.0, 0.0]], axis=1)
+    yield "commands exactly on the speed limits", far, on_disc, v0
+    p = far.copy()
+    p[2] = p[1]  # two followers at one point: no direction to enforce between them
+    yield "coincident followers", p, np.tile(v0, (6, 1)) + [0.5, 0.0, 0.0], v0
+    p = far.copy()
+    p[3] = p[0]  # follower 2 at the leader's position
+    yield "follower on the leader", p, np.tile(v0, (6, 1)), v0
+    yield "one follower, nothing in range", far[:2], np.array([[1.0, 2.0, 0.5]]), v0
+    p = far.copy()
+    p[4] = p[5] + [1.0, 0.0, 0.0]  # at D to rounding: h within ulps of 0
+    v = np.tile(v0, (6, 1))
+    v[3] = v0 + [-2.0, 0.0, 0.0]
+    yield "a pair at D", p, v, v0
+
+
+@pytest.mark.parametrize("kw", CONFIGS, ids=["default", "downwash", "flat"])
+def test_edge_states_agree(kw):
+    ref, fast = SafetyFilter(**kw, backend="numpy"), SafetyFilter(**kw, backend="numba")
+    for what, p, v_nom, v0 in edge_states():
+        out_ref, out_fast = ref(p, v_nom, v0), fast(p, v_nom, v0)
+        rr, rf = ref.report, fast.report
+        assert np.abs(out_fast - out_ref).max() <= CMD_TOL, what  # as in the random states
+        assert np.array_equal(out_fast[~rf.modified], v_nom[~rf.modified]), what
+        assert np.array_equal(rf.modified, rr.modified) and np.array_equal(rf.deadlock, rr.deadlock), what
+        assert (rf.n_qp, rf.n_infeasible, rf.n_active) == (rr.n_qp, rr.n_infeasible, rr.n_active), what
+        assert np.array_equal(np.isinf(rf.h), np.isinf(rr.h)), what
+        fin = np.isfinite(rr.h)
+        assert np.all(np.abs(rf.h[fin] - rr.h[fin]) <= H_REL * (np.abs(rr.h[fin]) + ref.distance**2)), what
+        # what each state is for: saturated commands pass through (the speed test's
+        # 1e-12 slack); coincident vehicles (h = -D^2 < 0, no row) send both into a QP
+        expect = {"commands exactly on the speed limits": [False] * 6,
+                  "coincident followers": [True, True] + [False] * 4,
+                  "follower on the leader": [False, False, True] + [False] * 3,
+                  "one follower, nothing in range": [False]}.get(what)
+        if expect is not None:
+            assert rf.modified.tolist() == expect, what
 
 
 def test_kernel_is_callable_from_compiled_code_and_writes_every_output():
