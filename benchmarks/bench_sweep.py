@@ -1,39 +1,64 @@
-"""Speed of ``ptf-mujoco sweep`` on the hexagon: per-run fixed cost, worker scaling, real-time factor.
+"""Speed of ``ptf-mujoco sweep`` on the hexagon: worker scaling, warm-up per worker, aggregate real-time factor.
 
-    python benchmarks/bench_sweep.py [--samples 6] [--repeats 3] [--workers 2] [--rounds 3]
+    python benchmarks/bench_sweep.py [--runs 24] [--workers 2] [--rounds 1] [--no-cold] [--per-run]
 
-Three measurements, all within this one run of the script (the ratios are what count):
+The runs are runs of scenarios/sweeps/hexagon_envelope.toml (8 s each), all from one
+start that flies them in full, cycled over its groups, so that every run costs the same
+and the scaling is not blurred by runs that stop early. Measured within this one run of
+the script (the ratios are what count; other work on the machine skews single rounds, so
+the load average is printed beside each):
 
-1. Fixed cost per run. A worker flies every run as: build the run's scenario (deep copy
-   and ``parse_scenario``), construct the plant, ``run_controller``, format the row.
-   The fixed cost F is what that costs whatever the run's length: the scenario, the
-   plant, the row, and a run of one law period (the law's set-up and the metrics), less
-   that run's feasibility verdict (``runner.feasibility_report``, timed by a wrapper).
-   The verdict flies previews of the law from the run's own start over max(D, T_p), so it
-   is per-run work that no cache can share; it is reported on its own. The loop time of
-   a 20-s run is its run_controller time less its verdict. The whole-run times T(D1) and
-   T(20 s) are printed as well, D1 = max(T_p + 1, 5) s.
-2. Worker scaling: runs of scenarios/sweeps/hexagon_envelope.toml (8 s each, from a
-   start that flies them in full, on each of its graphs) flown by one worker (in this process, as ``--workers 1`` does) and by a pool of N
-   spawned workers. Both end to end (including the workers' start: imports, model,
-   inner-loop design, the compiled kernel's cache) and in steady state (from the
-   N-th finished run to the last, so each worker's first run, which pays its start, is left out).
-   The two alternate over several rounds, since other work on the machine skews single rounds.
-3. Aggregate real-time factor: simulated seconds flown per wall-clock second.
+1. Warm-up. This process's own (imports, ``load_sweep``, then ``sweep.warm_up``: the
+   model, the inner-loop design, the numba kernels, one throw-away run per controller)
+   and each pool worker's, as its initializer reports it (a forked worker inherits its
+   parent's warm-up; ``--spawn`` also times a spawned pool, whose workers warm up
+   themselves).
+2. Scaling, warm parent: ``sweep._run_local`` (the local backend's flying stage) in this
+   process with 1 worker (in-process) and with N (the pool, its start included), over
+   ``--rounds`` alternating rounds; wall time, CPU time per run, simulated seconds per
+   wall second, and the CPUs obtained (CPU seconds of this process and its workers per
+   wall second: about 1 and N on free cores; less when other work holds the cores). Bare ``mj_step`` of the same model at hover controls
+   (``bench_loop.bare_physics``), for the runs' simulated time, is timed in every round
+   between the two: its real-time factor is what one core gets from the physics alone.
+3. Scaling, cold: the same flying stage in a fresh interpreter for 1 and for N workers,
+   timed from outside: interpreter start, imports, ``load_sweep``, warm-up and the
+   flights -- what ``ptf-mujoco sweep --workers N`` costs up to its last run (the worst
+   runs flown again, the plots and the table come after, in the command alone).
+
+The targets, printed as pass/fail for both the warm and the cold measurement:
+N workers against 1 >= 1.8x; the aggregate simulated seconds per wall second with N
+workers >= bare ``mj_step``'s real-time factor on one core.
+
+``--per-run`` adds the older breakdown of one run's fixed cost (scenario, plant, row, the
+run's set-up; the feasibility verdict on its own).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
+_T_START = time.perf_counter()
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from ptf_mujoco import sweep as sw  # noqa: E402
+
+ENVELOPE = ROOT / "scenarios" / "sweeps" / "hexagon_envelope.toml"
+#: Starts drawn, of which the first that flies the whole duration is used.
+SAMPLES = 20
+
+
+def bench_tasks(plan, start: int, runs: int) -> list[tuple[int, int]]:
+    """``runs`` runs from one start, cycled over the plan's groups (canonical group order)."""
+    return [(start, plan.groups[i % len(plan.groups)].index) for i in range(runs)]
 
 
 def full_length_sample(plan, group, duration: float, tries: int = 20) -> int:
@@ -54,6 +79,80 @@ def full_length_sample(plan, group, duration: float, tries: int = 20) -> int:
     return 0
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished (joined) children."""
+    import resource
+
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def sweep_wall(plan, tasks, workers: int, method: str | None = None) -> dict:
+    """Wall time [s] of ``sweep._run_local`` over ``tasks``, CPU time per run [s], the pool's report."""
+    c0, t0 = _cpu(), time.perf_counter()
+    report = sw._run_local(plan, tasks, workers, lambda k, gi, row: None, method=method)
+    wall, c1 = time.perf_counter() - t0, _cpu()
+    return {"wall": wall, "cpu_per_run": (c1 - c0) / len(tasks), "cpu_share": (c1 - c0) / wall, "report": report}
+
+
+def bare_rtf(plan, start: int, repeats: int = 3) -> float:
+    """Real-time factor of bare ``mj_step`` (hover controls) over one run's simulated time, median of ``repeats``."""
+    from bench_loop import bare_physics
+
+    sc = plan.scenario(start, plan.groups[0])
+    run = bare_physics(sc)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t0)
+    return sc.duration / statistics.median(times)
+
+
+def _autogroup() -> bool:
+    """Whether Linux groups each session's processes for CPU sharing (``kernel.sched_autogroup_enabled``)."""
+    try:
+        return Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1"
+    except OSError:
+        return False
+
+
+def _warm_line(report: dict) -> str:
+    parts = [f"pid {pid}: {1e3 * s:.2f} ms, {n} warm-up run{'s' if n != 1 else ''}"
+             for pid, (s, n) in sorted(report["workers"].items())]
+    return "; ".join(parts)
+
+
+# --------------------------------------------------------------------------- cold runs
+def child(workers: int, start: int, runs: int) -> int:
+    """The flying stage in this fresh process; prints its phases as one JSON line."""
+    t_imports = time.perf_counter() - _T_START
+    t0 = time.perf_counter()
+    plan = sw.load_sweep(ENVELOPE, samples=SAMPLES).plan
+    t_load = time.perf_counter() - t0
+    res = sweep_wall(plan, bench_tasks(plan, start, runs), workers)
+    rep = res["report"]
+    print(json.dumps({"imports": t_imports, "load_sweep": t_load, "fly": res["wall"],
+                      "parent_warm_up": rep["parent_warm_up"], "start_method": rep["start_method"],
+                      "workers": {str(p): w for p, w in rep["workers"].items()}}))
+    return 0
+
+
+def cold_wall(workers: int, start: int, runs: int) -> tuple[float, dict]:
+    """Wall time [s] of a fresh interpreter flying ``runs`` runs on ``workers``, and its phases.
+
+    The phases get ``cpu_share``: CPU seconds of the interpreter and its workers per wall second.
+    """
+    c0, t0 = _cpu(), time.perf_counter()
+    out = subprocess.run([sys.executable, __file__, "--child", str(workers), "--start", str(start),
+                          "--runs", str(runs)], capture_output=True, text=True, check=True, cwd=ROOT)
+    wall, c1 = time.perf_counter() - t0, _cpu()
+    phases = json.loads(out.stdout.strip().splitlines()[-1])
+    phases["cpu_share"] = (c1 - c0) / wall
+    return wall, phases
+
+
+# --------------------------------------------------------------------------- per-run breakdown
 _VERDICT = [0.0]  # seconds spent in runner.feasibility_report, when it can be timed
 
 
@@ -97,106 +196,127 @@ def per_run_times(plan, group, duration: float, repeats: int, k: int = 0) -> dic
         t3 = time.perf_counter()
         sw.row_from_summary(plan, k, group, s, 0.0)
         t4 = time.perf_counter()
-        if s.get("status", "ok") != "ok":
-            print(f"   note: the {duration:g}-s run from start {k} failed: {s.get('reason')}")
         for key, val in zip(parts, (t1 - t0, t2 - t1, t3 - t2, _VERDICT[0], t4 - t3, t4 - t0)):
             parts[key].append(val)
     return {k: statistics.median(v) for k, v in parts.items()}
 
 
-def _cpu() -> float:
-    """CPU seconds of this process and of its finished (joined) children."""
-    import resource
+def per_run_section(plan, repeats: int) -> None:
+    """The fixed cost of one run against the loop of a 20-s run."""
+    group = plan.groups[0]
+    timed = _time_verdict()
+    d1, d2 = max((group.tp or 0.0) + 1.0, 5.0), 20.0
+    k = full_length_sample(plan, group, d2)
+    tiny = per_run_times(plan, group, 0.01, repeats, k)
+    t1 = per_run_times(plan, group, d1, repeats, k)
+    t2 = per_run_times(plan, group, d2, repeats, k)
+    direct = tiny["scenario"] + tiny["plant"] + tiny["row"] + tiny["run"] - (tiny["verdict"] if timed else 0.0)
+    loop20 = t2["run"] - (t2["verdict"] if timed else 0.0)
+    print(f"\n4. one run (start {k}, median of {repeats})")
+    print(f"   scenario {1e3 * tiny['scenario']:.2f} ms, plant {1e3 * tiny['plant']:.2f} ms, row "
+          f"{1e3 * tiny['row']:.2f} ms, run of one law period {1e3 * tiny['run']:.2f} ms "
+          f"(verdict {1e3 * tiny['verdict']:.2f} ms)")
+    print(f"   fixed cost {1e3 * direct:.2f} ms, {100 * direct / loop20:.2f} % of the {loop20:.3f} s loop of a "
+          f"{d2:g}-s run; the verdict: {1e3 * t1['verdict']:.0f} ms at {d1:g} s, {1e3 * t2['verdict']:.0f} ms "
+          f"at {d2:g} s")
 
-    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
-
-def sweep_wall(plan, tasks, workers: int) -> dict:
-    """Wall time of flying ``tasks``: end to end and in steady state; CPU time used."""
-    stamps = []
-    c0, t0 = _cpu(), time.perf_counter()
-    sw._run_local(plan, tasks, workers, lambda k, gi, row: stamps.append(time.perf_counter()))
-    end, c1 = time.perf_counter(), _cpu()
-    steady_runs = len(stamps) - workers
-    steady = (stamps[-1] - stamps[workers - 1]) / steady_runs if steady_runs > 0 else float("nan")
-    return {"wall": end - t0, "per_run_end_to_end": (end - t0) / len(tasks), "per_run_steady": steady,
-            "cpu_per_run": (c1 - c0) / len(tasks)}
+# --------------------------------------------------------------------------- main
+def _verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=6, help="starts per graph for the scaling test (4 graphs)")
-    ap.add_argument("--repeats", type=int, default=3, help="repeats of each per-run timing")
+    ap.add_argument("--runs", type=int, default=24, help="runs of 8 s in each measurement")
     ap.add_argument("--workers", type=int, default=2, help="pool size to compare with one worker")
-    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of the scaling test")
+    ap.add_argument("--rounds", type=int, default=1, help="alternating rounds of the warm scaling test")
+    ap.add_argument("--no-cold", action="store_true", help="skip the measurement in fresh interpreters")
+    ap.add_argument("--spawn", action="store_true", help="also time a spawned pool (its workers warm up themselves)")
+    ap.add_argument("--per-run", action="store_true", help="add the breakdown of one run's fixed cost")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of each per-run timing (--per-run)")
+    ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--start", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child is not None:
+        return child(args.child, args.start, args.runs)
 
-    sweep = sw.load_sweep(ROOT / "scenarios" / "sweeps" / "hexagon_envelope.toml", samples=20)
-    plan = sweep.plan
-    group = plan.groups[0]
-    tp = group.tp or 0.0
-    import os
+    from bench_loop import cpu_model
 
+    t_imports = time.perf_counter() - _T_START
+    t0 = time.perf_counter()
+    sweep = sw.load_sweep(ENVELOPE, samples=SAMPLES)
+    t_load = time.perf_counter() - t0
+    plan, n = sweep.plan, args.workers
+    warm_s, warm_runs = sw.warm_up(plan)
     jit = "numpy (PTF_MUJOCO_NO_JIT=1)" if os.environ.get("PTF_MUJOCO_NO_JIT") == "1" else "compiled if numba loads"
-    print(f"hexagon_case1 runs from hexagon_envelope starts; T_p = {tp:g} s; inner loop: {jit}")
-    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (other work on the machine skews the ratios)")
-
-    timed = _time_verdict()
-    per_run_times(plan, group, 0.01, 1)  # this process's start: imports, design, kernel
-    d1, d2 = max(tp + 1.0, 5.0), 20.0
-    k = full_length_sample(plan, group, d2)
-    print(f"   timing start {k} (it flies {d2:g} s)")
-    tiny = per_run_times(plan, group, 0.01, args.repeats, k)
-    t1 = per_run_times(plan, group, d1, args.repeats, k)
-    t2 = per_run_times(plan, group, d2, args.repeats, k)
-    slope = (t2["total"] - t1["total"]) / (d2 - d1)
-    fixed_fit = t1["total"] - slope * d1
-    # what a run costs whatever its length: its scenario, plant, row, and the set-up inside
-    # run_controller (a run of one law period, less its verdict's previews)
-    direct = tiny["scenario"] + tiny["plant"] + tiny["row"] + tiny["run"] - (tiny["verdict"] if timed else 0.0)
-    loop20 = t2["run"] - (t2["verdict"] if timed else 0.0)
-    print("\n1. per run (median of %d)" % args.repeats)
-    print(f"   scenario build + parse      {1e3 * tiny['scenario']:8.2f} ms")
-    print(f"   plant construction          {1e3 * tiny['plant']:8.2f} ms")
-    print(f"   run of one law period       {1e3 * tiny['run']:8.2f} ms, of which the verdict {1e3 * tiny['verdict']:.2f} ms")
-    print(f"   row                         {1e3 * tiny['row']:8.2f} ms")
-    print(f"   fixed cost F                {1e3 * direct:8.2f} ms (the above, less the verdict)")
-    print(f"   loop of a 20-s run          {loop20:8.3f} s ({d2 / loop20:.1f}x real time; run_controller less its verdict)")
-    print(f"   F / loop time               {100 * direct / loop20:8.2f} %   (target <= 5 %)")
-    if timed:
-        print(f"   the verdict (previews flown from each run's start, not shareable between runs): "
-              f"{1e3 * t1['verdict']:.0f} ms at {d1:g} s, {1e3 * t2['verdict']:.0f} ms at {d2:g} s, "
-              f"{100 * t2['verdict'] / t2['total']:.0f} % of a {d2:g}-s run")
-    print(f"   whole run T({d1:g} s) = {t1['total']:.3f} s, T({d2:g} s) = {t2['total']:.3f} s; "
-          f"the straight line through them meets 0 s at {1e3 * fixed_fit:.1f} ms")
+    print(f"{os.cpu_count()} CPUs ({cpu_model()}), python {sys.version.split()[0]}, inner loop {jit}; "
+          f"load average {os.getloadavg()[0]:.2f} (other work on the machine skews the ratios)")
+    print("\n1. warm-up of this process")
+    print(f"   imports {t_imports:.2f} s, load_sweep {t_load:.2f} s, warm_up {warm_s:.2f} s "
+          f"({warm_runs} throw-away run{'s' if warm_runs != 1 else ''}: model, inner-loop design, kernels)")
+    print(f"   local workers start by {sw.start_method()} here")
+    if _autogroup():
+        print("   note: the kernel shares the CPUs between sessions first (sched_autogroup): while other sessions "
+              "run, this\n   session's processes share one session's part, however many workers it starts")
 
     dur = plan.duration
-    k8 = full_length_sample(plan, group, dur)
-    tasks = [(k8, g.index) for g in plan.groups] * args.samples  # all full-length runs
-    print(f"\n2. {len(tasks)} runs of {dur:g} s (start {k8} on each graph), "
-          f"{args.rounds} rounds alternating 1 and {args.workers} workers")
-    ratios, ratios_e2e, rt, rt_e2e = [], [], [], []
+    start = full_length_sample(plan, plan.groups[0], dur)
+    tasks = bench_tasks(plan, start, args.runs)
+    sim = len(tasks) * dur
+    print(f"\n2. {len(tasks)} runs of {dur:g} s (start {start}, cycled over the {len(plan.groups)} groups), "
+          f"warm parent, {args.rounds} round(s) of 1 worker, bare mj_step, {n} workers")
+    ratios, aggs, bares = [], [], []
     for rnd in range(args.rounds):
         load0 = os.getloadavg()[0]
         one = sweep_wall(plan, tasks, 1)
-        many = sweep_wall(plan, tasks, args.workers)
-        for name, r in (("1 worker", one), (f"{args.workers} workers", many)):
-            print(f"   round {rnd + 1} {name:<10} wall {r['wall']:6.2f} s, {1e3 * r['per_run_end_to_end']:6.1f} ms/run "
-                  f"end to end, {1e3 * r['per_run_steady']:6.1f} ms/run steady, {1e3 * r['cpu_per_run']:6.1f} ms CPU/run")
-        ratios.append(one["per_run_steady"] / many["per_run_steady"])
-        ratios_e2e.append(one["wall"] / many["wall"])
-        rt.append(dur / many["per_run_steady"])
-        rt_e2e.append(dur / many["per_run_end_to_end"])
-        print(f"   round {rnd + 1} speed-up {ratios[-1]:.2f}x steady, {ratios_e2e[-1]:.2f}x end to end; "
-              f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after")
-    print(f"   speed-up steady state        median {statistics.median(ratios):.2f}x, best {max(ratios):.2f}x"
-          f"   (target >= 1.7x)")
-    print(f"   speed-up end to end          median {statistics.median(ratios_e2e):.2f}x, best {max(ratios_e2e):.2f}x")
-    print("\n3. aggregate")
-    print(f"   {args.workers} workers steady state     median {statistics.median(rt):.1f}x, best {max(rt):.1f}x real time"
-          f"   (target >= 50x)")
-    print(f"   {args.workers} workers end to end       median {statistics.median(rt_e2e):.1f}x, best {max(rt_e2e):.1f}x real time")
+        bares.append(bare_rtf(plan, start))
+        many = sweep_wall(plan, tasks, n)
+        ratios.append(one["wall"] / many["wall"])
+        aggs.append(sim / many["wall"])
+        print(f"   round {rnd + 1}: 1 worker {one['wall']:6.2f} s ({sim / one['wall']:5.1f} sim s/s, "
+              f"{one['cpu_per_run']:.3f} s CPU/run, {one['cpu_share']:.2f} CPUs); {n} workers {many['wall']:6.2f} s "
+              f"({aggs[-1]:5.1f} sim s/s, {many['cpu_per_run']:.3f} s CPU/run, {many['cpu_share']:.2f} CPUs, "
+              f"by {many['report']['start_method']}); "
+              f"ratio {ratios[-1]:.2f}x; bare mj_step {bares[-1]:.1f}x real time; "
+              f"load average {load0:.2f} -> {os.getloadavg()[0]:.2f}")
+        print(f"            workers' warm-up (initializer): {_warm_line(many['report'])}")
+    if args.spawn:
+        sp = sweep_wall(plan, tasks, n, method="spawn")
+        print(f"   spawned pool: {sp['wall']:6.2f} s ({sim / sp['wall']:5.1f} sim s/s, {sp['cpu_share']:.2f} CPUs); "
+              f"workers' warm-up: "
+              f"{_warm_line(sp['report'])}")
+    bare = statistics.median(bares)
+    ratio, agg = statistics.median(ratios), statistics.median(aggs)
+
+    cold = None
+    if not args.no_cold:
+        print(f"\n3. the same {len(tasks)} runs, each configuration in a fresh interpreter (timed from outside)")
+        c1, p1 = cold_wall(1, start, len(tasks))
+        bare_c = bare_rtf(plan, start)
+        cn, pn = cold_wall(n, start, len(tasks))
+        for label, wall, ph in (("1 worker", c1, p1), (f"{n} workers", cn, pn)):
+            ph["parent_warm_up"] = ph["parent_warm_up"] or 0.0  # None: spawned workers warmed up themselves
+            print(f"   {label:<10} {wall:6.2f} s ({sim / wall:5.1f} sim s/s, {ph['cpu_share']:.2f} CPUs): "
+                  f"imports {ph['imports']:.2f} s, "
+                  f"load_sweep {ph['load_sweep']:.2f} s, warm-up {ph['parent_warm_up']:.2f} s in the command, "
+                  f"flights to the last run {ph['fly'] - ph['parent_warm_up']:.2f} s")
+        warm_n = "; ".join(f"pid {p}: {1e3 * s:.2f} ms, {r} runs" for p, (s, r) in sorted(pn["workers"].items()))
+        print(f"   {n} workers' warm-up (initializer, by {pn['start_method']}): {warm_n}")
+        cold = (c1 / cn, sim / cn, bare_c)
+        print(f"   ratio {cold[0]:.2f}x; bare mj_step {bare_c:.1f}x real time")
+
+    print("\ntargets (wall clock; 'CPUs' above is the CPU time obtained per wall second: on free cores")
+    print(f"   about 1 for one worker and {n} for {n}; less means other work held the cores)")
+    print(f"   warm parent: {n} workers against 1 {ratio:.2f}x (>= 1.8x: {_verdict(ratio >= 1.8)}); "
+          f"aggregate {agg:.1f} sim s per wall s against bare mj_step's {bare:.1f}x on one core "
+          f"({_verdict(agg >= bare)})")
+    if cold is not None:
+        print(f"   cold:        {n} workers against 1 {cold[0]:.2f}x (>= 1.8x: {_verdict(cold[0] >= 1.8)}); "
+              f"aggregate {cold[1]:.1f} sim s per wall s against bare mj_step's {cold[2]:.1f}x on one core "
+              f"({_verdict(cold[1] >= cold[2])})")
+    if args.per_run:
+        per_run_section(plan, args.repeats)
     return 0
 
 
