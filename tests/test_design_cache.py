@@ -30,7 +30,7 @@ from ptf_mujoco import design_cache
 SHORT = dict(step_samples=201, step_duration=2.0)
 
 # numba's cache folder also follows XDG_CACHE_HOME: read before any test moves it, so the
-# fresh process below finds the compiled kernels instead of compiling them anew.
+# kernels stay where they are (and the fresh process below finds them compiled).
 NUMBA_CACHE = str(jit_cache.cache_dir())
 
 
@@ -42,8 +42,13 @@ def vehicle() -> VehicleParams:
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
-    """An empty cache folder under tmp_path, a count of the designs computed, no memory."""
+    """An empty cache folder under tmp_path, a count of the designs computed, no memory.
+
+    numba's folder is pinned where it was, so that a kernel first imported under the moved
+    XDG_CACHE_HOME does not send this process's compiled kernels to tmp_path.
+    """
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setenv("NUMBA_CACHE_DIR", NUMBA_CACHE)
     calls = []
 
     @functools.wraps(design_inner_loop)
@@ -192,6 +197,8 @@ def test_a_damaged_entry_is_designed_afresh(vehicle, cache, tmp_path):
     design_cache.clear_memory()
     assert_identical(fresh, design_cache.inner_loop_design(vehicle, 0.002, SHORT))
     assert len(cache) == 2 + len(damages)
+    # every write went through a temporary name that was renamed: none is left behind
+    assert sorted(p.name for p in path.parent.iterdir()) == [path.name]
 
 
 def test_an_unwritable_folder_still_gives_the_design(vehicle, cache, tmp_path):
@@ -231,7 +238,7 @@ def test_a_fresh_process_with_its_design_stored_never_imports_control_or_matplot
     make_plant(load_scenario("hexagon_case1"))  # stores the design a hexagon flight reads
     (entry,) = _entries(tmp_path)
     stamp = entry.stat().st_mtime_ns
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "xdg"), NUMBA_CACHE_DIR=NUMBA_CACHE)
+    env = dict(os.environ)  # the moved XDG_CACHE_HOME and the pinned NUMBA_CACHE_DIR
     out = subprocess.run([sys.executable, "-c", _FLY], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout.strip().splitlines()[-1])
