@@ -73,8 +73,9 @@ _TOL = _FIELDS.index("tol")
 #: A row whose part orthogonal to the active rows is below this fraction of its norm
 #: (squared: an angle of 1e-12 rad) counts as linearly dependent on them.
 _DEPENDENT = 1e-24
-#: Steps of the active-set method before it gives up (a projection in R^4 onto a few
-#: dozen rows takes fewer than ten; the reference's DAQP reports a limit the same way).
+#: Steps of the active-set method before it gives up, which sends the follower to the
+#: fallback as DAQP's iteration limit does in the reference (no QP of the 10,000 states
+#: of tests/test_safety_kernel.py takes more than 10).
 _MAX_STEPS = 500
 
 # project and _factor are compiled for their one signature at import (explicit types:
