@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -96,12 +97,19 @@ def test_crash_is_detected_named_and_still_recorded(tmp_path):
     assert "FAILED" in r.stderr
 
 
-def test_normal_run_is_marked_ok_with_seed_versions_and_hash(tmp_path):
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """One ``run`` of Example 1 case 1 cut to 50 ms, seed 7: (scenario file, output folder, process)."""
+    tmp = tmp_path_factory.mktemp("short_run")
     src = (SCENARIOS / "paper_example1_case1.toml").read_text().replace("duration = 6.0", "duration = 0.05")
-    sc = write(tmp_path, src)
-    r = cli("run", sc, "--out", tmp_path / "o", "--seed", "7")
+    sc = write(tmp, src)
+    return sc, tmp / "o", cli("run", sc, "--out", tmp / "o", "--seed", "7")
+
+
+def test_normal_run_is_marked_ok_with_seed_versions_and_hash(short_run, tmp_path):
+    sc, out, r = short_run
     assert r.returncode == 0, r.stderr
-    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "ok" and s["seed"] == 7
     assert len(s["scenario_sha256"]) == 64
     assert s["versions"]["mujoco"] and s["versions"]["ptf-mujoco"]
@@ -109,11 +117,11 @@ def test_normal_run_is_marked_ok_with_seed_versions_and_hash(tmp_path):
     assert json.loads((tmp_path / "o2" / "summary.json").read_text())["scenario_sha256"] != s["scenario_sha256"]
 
 
-def test_existing_results_are_not_overwritten_without_force(tmp_path):
-    src = (SCENARIOS / "paper_example1_case1.toml").read_text().replace("duration = 6.0", "duration = 0.05")
-    sc = write(tmp_path, src)
+def test_existing_results_are_not_overwritten_without_force(short_run, tmp_path):
+    sc, done, r = short_run
+    assert r.returncode == 0, r.stderr
     out = tmp_path / "o"
-    assert cli("run", sc, "--out", out).returncode == 0
+    shutil.copytree(done, out)  # the results of a finished run, in a folder of this test's own
     before = (out / "summary.json").read_text()
     r = cli("run", sc, "--out", out)
     assert r.returncode == 2 and "--force" in r.stderr
