@@ -25,6 +25,13 @@ The plan and the force disturbance are tabulated per block of inner steps, and s
 and commands go through reshaped views of MuJoCo's buffers where the model's layout
 allows (see :meth:`MujocoPlant._bind_views`).
 
+With the compiled backend and no wind field, a whole outer interval is one compiled
+call (:func:`ptf_mujoco.plant_kernel.plant_period`): its inner steps with MuJoCo's C
+``mj_step`` between them, the state read-back, the separation prefilter and a cheap
+test of the run's envelope; Python then does only what that call flags (exact hull
+distances of close pairs, the contact check when MuJoCo has contacts, the detailed
+checks that name a failure). See :meth:`MujocoPlant._step_period`.
+
 The followers' law sees only measured positions (of graph neighbours and, where
 b_i > 0, of the leader), as in the paper.
 """
@@ -147,6 +154,8 @@ class MujocoPlant:
         # rotor loss for the compiled inner step: start, row, rotor column, thrust factor
         self._loss_row = (np.array([np.inf, 0.0, 0.0, 1.0]) if loss is None else
                           np.array([loss.start, loss.follower, loss.rotor - 1, 1.0 - loss.fraction]))
+        # the compiled law period (see _period_kernel), bound on the first step after a reset
+        self.fused_period = True
         self.reset()
 
     #: Inner-loop steps of each precomputed block of the leader's plan [-].
@@ -226,6 +235,7 @@ class MujocoPlant:
         # (step), so the controller sees it as a velocity command with feed-forward.
         self.ctrl = CascadeController(self.design, self.params, n_vehicles=self.index.n_vehicles,
                                       setpoint_weight=weights, **self._common)
+        self._compiled_for = None  # the controller _compiled was found for
 
     def reset(self) -> None:
         sc = self.scenario
@@ -255,11 +265,19 @@ class MujocoPlant:
         self._read()
         self._reset_separation()
         self._track_separation()
+        self._period = None  # the compiled period's arguments are bound again on the next step
 
-    def _read(self) -> None:
-        d = self.data
-        self.positions = self.index.positions(d)
-        self.velocities = self.index.linear_velocities(d)
+    def _read(self, state: np.ndarray | None = None) -> None:
+        """Positions and linear velocities of the vehicles (N+1 rows), copied from MuJoCo.
+
+        ``state`` (2, N+1, 3): the two already read (by the compiled law period).
+        """
+        if state is None:
+            d = self.data
+            self.positions = self.index.positions(d)
+            self.velocities = self.index.linear_velocities(d)
+        else:
+            self.positions, self.velocities = state[0], state[1]
         self.follower_positions = self.positions[1:]
         self.follower_velocity = self.velocities[1:]
         self.leader_position = self.positions[0]
@@ -298,8 +316,17 @@ class MujocoPlant:
         """The compiled inner step, or None where the controller or buffer layout rule it out.
 
         It needs the numba backend of the controller and the view layout of
-        :meth:`_bind_views` (state, controls and applied forces).
+        :meth:`_bind_views` (state, controls and applied forces). Found once per
+        controller (:meth:`configure` makes a new one).
         """
+        ctrl = self.ctrl
+        if self._compiled_for is not ctrl:
+            self._compiled_inner = self._find_compiled()
+            self._compiled_for = ctrl
+        return self._compiled_inner
+
+    def _find_compiled(self):
+        """:meth:`_compiled`'s answer for the current controller."""
         if self.ctrl.backend != "numba" or self._state_views is None or self._ctrl_view is None:
             return None
         if self._xfrc_view is None:
@@ -364,7 +391,8 @@ class MujocoPlant:
         controller update, the rotor loss, the controls, the drag and the force
         disturbance are done by ``inner`` (:func:`ptf_mujoco.plant_kernel.plant_inner_step`)
         on MuJoCo's buffers; the wind field's air velocity (when there is wind) and
-        ``mj_step`` stay here.
+        ``mj_step`` stay here. Without wind, and where :meth:`_period_kernel` has the
+        compiled law period, the whole interval goes to :meth:`_step_period` instead.
         """
         m, d, ctrl = self.model, self.data, self.ctrl
         cmd, aff = self._cmd, self._acc_ff
@@ -383,6 +411,11 @@ class MujocoPlant:
         wind, air, drag = self.wind, self._air, self._drag_coeffs
         xfrc = self._xfrc_view
         sat_count = np.zeros(self.index.n_vehicles)
+        if wind is None and self.fused_period:
+            period = self._period_kernel()
+            if period is not None:
+                self._step_period(period, ks, flags, sat_count)
+                return
         for _ in range(self.n_inner):
             k = self._k_inner - self._ref_k0
             if k >= self.REFERENCE_BLOCK:
@@ -399,8 +432,105 @@ class MujocoPlant:
         self._thrust = thrust
         self._end_interval(sat_count)
 
-    def _end_interval(self, sat_count: np.ndarray) -> None:
-        """Book-keeping after one outer interval, shared by both step paths.
+    def _period_kernel(self):
+        """The compiled law period, or None where it cannot run here.
+
+        It needs the compiled inner step (:meth:`_compiled`) and MuJoCo's C library in
+        this process (:func:`ptf_mujoco.plant_kernel.mj_step_address`); the wind field
+        (a Python object evaluated per inner step) rules it out, and so does
+        ``fused_period = False`` (then each inner step is one compiled call, as with
+        wind). Binds, on the first step after :meth:`reset`, the constant arguments of
+        :func:`~ptf_mujoco.plant_kernel.plant_period`.
+        """
+        if self._period is None:
+            self._period = False
+            if self._compiled() is not None:
+                from . import plant_kernel as kern
+
+                address = kern.mj_step_address()
+                if address is not None:
+                    mj = self.scenario.mujoco
+                    self._mj_args = np.array([address, self.model._address, self.data._address], dtype=np.int64)
+                    self._pairs = np.ascontiguousarray(np.stack([self._pair_i, self._pair_j]), dtype=np.int64)
+                    self._gap = np.empty(self._pair_i.size)
+                    self._close = np.empty(self._pair_i.size, dtype=np.int64)
+                    self._sep_out = np.empty(3)
+                    self._warn_number = self.data.warning.number  # a view of the counts
+                    self._fatal = np.ascontiguousarray(self._fatal_idx, dtype=np.int64)
+                    self._limits = np.array([mj.altitude_min, mj.bound * mj.bound, self.HULL_MARGIN])
+                    self._period = kern
+        return self._period or None
+
+    def _step_period(self, period, ks, flags: int, sat_count: np.ndarray) -> None:
+        """One outer interval in one compiled call (two where the plan's table ends within it).
+
+        The same inner steps as the loop of :meth:`_step_compiled` (bit for bit: the same
+        compiled inner step, and the same ``mj_step``), then :meth:`_end_interval`'s
+        book-keeping with the read-back, the separation prefilter and the cheap envelope
+        test done by :func:`~ptf_mujoco.plant_kernel.period_end`. Python runs the exact
+        hull distances only for pairs within :attr:`HULL_MARGIN`, the contact check only
+        when MuJoCo has contacts, and the detailed checks only when the cheap test trips.
+        """
+        kern = period  # ptf_mujoco.plant_kernel
+        inner_dt, n_physics, dt = self.inner_dt, self.n_physics, self.scenario.dt
+        par, kv, integ, pref, est = ks.par, ks.kv, ks.integrator, ks.prefilter, ks.rotor_estimate
+        thrust, status, out = ks.thrust, ks.status, ks.out
+        qpos, qvel, cmdff, ctrl_view, xfrc = self._qpos_view, self._qvel_view, self._cmdff, self._ctrl_view, self._xfrc_view
+        loss, air, drag, mj = self._loss_row, self._air, self._drag_coeffs, self._mj_args
+        n = self.n_inner
+        k = self._k_inner - self._ref_k0
+        room = self.REFERENCE_BLOCK - k
+        if room < n:  # the table of the plan ends within this interval: the rest on the next one
+            if room > 0:
+                kern.plant_steps(par, kv, qpos, qvel, cmdff, self._ref, k, room, flags, inner_dt, integ, pref,
+                                 est, thrust, status, out, sat_count, ctrl_view, loss, xfrc, self._ref_force_rows,
+                                 air, drag, mj, n_physics, self.k_physics, dt)
+                self._k_inner += room
+                self.k_physics += room * n_physics
+                n -= room
+            self._reference_block(self._k_inner)
+            k = 0
+        state = np.empty((2, self.index.n_vehicles, 3))
+        code = kern.plant_period(par, kv, qpos, qvel, cmdff, self._ref, k, n, flags, inner_dt, integ, pref, est,
+                                 thrust, status, out, sat_count, ctrl_view, loss, xfrc, self._ref_force_rows, air,
+                                 drag, mj, n_physics, self.k_physics, dt, *self._end_args(state))
+        self._k_inner += n
+        self.k_physics += n * n_physics
+        self.t = self.k_physics * dt
+        self._thrust = thrust
+        self._end_period(code, sat_count, state)
+
+    def _end_args(self, state: np.ndarray) -> tuple:
+        """The arguments of :func:`~ptf_mujoco.plant_kernel.period_end` after ``qpos`` and ``qvel``.
+
+        ``state`` (2, N+1, 3) is its output buffer.
+        """
+        return (state, self._pairs, self._pair_rsum, self._gap, self._close, self._sep_bound[0], self._sep_out,
+                self._warn_number, self._fatal, self._limits)
+
+    def _end_period(self, code: int, sat_count: np.ndarray, state: np.ndarray) -> None:
+        """:meth:`_end_interval` after the compiled book-keeping, whose status is ``code``.
+
+        ``state`` (2, N+1, 3): the positions and velocities it read. What the status
+        flags runs here: the exact distances of the pairs within the margin, a new
+        smallest lower bound, the detailed checks; the contact check runs whenever
+        MuJoCo has contacts (``ncon``, an ``mjData`` field the compiled code does not
+        see). The same order as :meth:`_end_interval`: separation, contacts, envelope.
+        """
+        self._count_interval(sat_count)
+        self._read(state)
+        kern = self._period
+        if code & kern.PERIOD_CLOSE:
+            self._exact_separation(self._close[:int(self._sep_out[2])].tolist(), self._gap)
+        if code & kern.PERIOD_BOUND:
+            self._sep_bound = (float(self._sep_out[0]), int(self._sep_out[1]), self.t)
+        if self.data.ncon:
+            self._check_contacts()
+        if code & kern.PERIOD_TRIP:
+            self._check_detail()
+
+    def _count_interval(self, sat_count: np.ndarray) -> None:
+        """Saturation counts and the limited command of the interval just flown.
 
         ``sat_count`` (N+1,) counts the inner steps in which each vehicle saturated.
         """
@@ -408,6 +538,13 @@ class MujocoPlant:
         self.saturated_steps += sat_count[1:]
         self.vel_cmd = self.ctrl.vel_cmd_limited[1:].copy()
         self.saturated = sat_count[1:] > 0
+
+    def _end_interval(self, sat_count: np.ndarray) -> None:
+        """Book-keeping after one outer interval, shared by the per-inner-step paths.
+
+        ``sat_count`` (N+1,) counts the inner steps in which each vehicle saturated.
+        """
+        self._count_interval(sat_count)
         self._read()
         self._track_separation()
         self._check()
@@ -471,13 +608,28 @@ class MujocoPlant:
             if g < self._sep_bound[0]:  # (NaN compares false: a diverged state is skipped)
                 self._sep_bound = (g, p, self.t)
             return
+        close = gap < self.HULL_MARGIN
+        self._exact_separation(np.flatnonzero(close).tolist(), gap)
+        if not close.all():
+            gap[close] = np.inf
+            p = int(gap.argmin())
+            g = float(gap[p])
+            if g < self._sep_bound[0]:
+                self._sep_bound = (g, p, self.t)
+
+    def _exact_separation(self, close: list[int], gap: np.ndarray) -> None:
+        """The exact hull distances of the pairs ``close``, into the smallest separation.
+
+        ``close``: indices of the pairs whose bounding spheres are within
+        :attr:`HULL_MARGIN`; ``gap`` (P,) [m]: every pair's centre distance minus its
+        bounding radii. ``mj_geomDistance`` runs on the current kinematics.
+        """
         m, d, geom_distance = self.model, self.data, mujoco.mj_geomDistance
         mujoco.mj_kinematics(m, d)  # geom poses of the current state (no effect on the run)
-        close = gap < self.HULL_MARGIN
         best = self._sep_exact
-        reach = gap + 2.0 * self._pair_rsum  # above any hull distance of the pair
-        for q in np.flatnonzero(close).tolist():
-            r = float(reach[q])
+        rsum = self._pair_rsum
+        for q in close:
+            r = float(gap[q] + 2.0 * rsum[q])  # above any hull distance of the pair
             pairs = self._pair_geoms[q]
             if len(pairs) == 1:
                 dist = geom_distance(m, d, pairs[0][0], pairs[0][1], r, None)
@@ -486,12 +638,6 @@ class MujocoPlant:
             if dist < best[0]:
                 best = (dist, q, self.t)
         self._sep_exact = best
-        if not close.all():
-            gap[close] = np.inf
-            p = int(gap.argmin())
-            g = float(gap[p])
-            if g < self._sep_bound[0]:
-                self._sep_bound = (g, p, self.t)
 
     def separation_report(self) -> dict:
         """The smallest distance between two vehicles' hulls since :meth:`reset`.
@@ -536,25 +682,34 @@ class MujocoPlant:
         looked at only when MuJoCo has any (``ncon > 0``): those of the last physics
         substep, so a touch that begins and ends within one outer interval is missed.
         """
-        d = self.data
-        if d.ncon:
+        if self.data.ncon:
             self._check_contacts()
+        if not self._within_envelope():
+            self._check_detail()
+
+    def _within_envelope(self) -> bool:
+        """The cheap combined test of :meth:`_check` (numpy; the compiled period has its twin).
+
+        True when the state is finite, no fatal MuJoCo warning was counted, every vehicle
+        is above the lowest altitude, upright and within the bound of the leader. False
+        sends the state to the detailed checks, which name the cause (or find none, for
+        a borderline state).
+        """
+        d = self.data
         mj = self.scenario.mujoco
         pos = self.positions
         q12 = self.index.quaternions(d)[:, 1:3]
         rel = pos - pos[0]
         # one sum is non-finite iff some entry is (or the state is astronomically large,
         # which the detailed checks then report as beyond the bound)
-        if (np.isfinite(d.qpos.sum() + d.qvel.sum())
-                and not d.warning.number[self._fatal_idx].any()
-                and pos[:, 2].min() >= mj.altitude_min
-                # body z axis points down <=> its world-z component 1 - 2 (qx^2 + qy^2) < 0
-                # (MuJoCo keeps free-joint quaternions unit); the margin sends borderline
-                # cases to the exact test
-                and np.einsum("ij,ij->i", q12, q12).max() < 0.5 - 1e-9
-                and np.einsum("ij,ij->i", rel, rel).max() <= mj.bound * mj.bound):
-            return
-        self._check_detail()
+        return bool(np.isfinite(d.qpos.sum() + d.qvel.sum())
+                    and not d.warning.number[self._fatal_idx].any()
+                    and pos[:, 2].min() >= mj.altitude_min
+                    # body z axis points down <=> its world-z component 1 - 2 (qx^2 + qy^2) < 0
+                    # (MuJoCo keeps free-joint quaternions unit); the margin sends borderline
+                    # cases to the exact test
+                    and np.einsum("ij,ij->i", q12, q12).max() < 0.5 - 1e-9
+                    and np.einsum("ij,ij->i", rel, rel).max() <= mj.bound * mj.bound)
 
     def _check_contacts(self) -> None:
         """Raise :class:`CollisionError` if MuJoCo has a contact between two vehicles."""
