@@ -19,6 +19,12 @@ alike. Prints seconds, microseconds per physics step, the real-time factor (simu
 wall time) and the ratios 2/1 and 3/2, with ``nproc`` and the CPU model.
 Gains are designed once (python-control, in-process cache) in an untimed warm-up.
 ``--quick`` shortens the scenario to 4 s.
+
+A last line times the **plant alone**: ``MujocoPlant.step`` with a fixed hover command
+(zero velocity for the followers, the leader on its plan) over the scenario's law
+periods, interleaved with bare physics again, as the ratio plant / bare physics (the
+cost of the inner loop, drag, checks and separation tracking on top of ``mj_step``),
+the median of the ratios of each repeat's two runs.
 """
 
 from __future__ import annotations
@@ -84,6 +90,45 @@ def bare_physics(scenario) -> Callable[[], None]:
         mujoco.mj_step(model, data, nstep=n)
 
     return run
+
+
+def plant_alone(scenario) -> Callable[[], None]:
+    """A callable that resets a ``MujocoPlant`` and steps it over the scenario's law periods.
+
+    The followers' velocity command is zero (hover) throughout; the leader flies its
+    plan. No law, no sampling: only the plant's work per period.
+    """
+    from ptf_mujoco.mujoco_plant import MujocoPlant
+
+    plant = MujocoPlant(scenario)
+    n_periods = int(round(scenario.duration / plant.dt))
+    hover = np.zeros((scenario.n_followers, 3))
+
+    def run() -> None:
+        plant.reset()
+        for _ in range(n_periods):
+            plant.step(hover)
+
+    return run
+
+
+def print_plant_alone(scenario, repeats: int) -> None:
+    """Time :func:`plant_alone` interleaved with :func:`bare_physics`; print the ratio."""
+    from ptf_mujoco.mujoco_plant import MujocoPlant
+
+    bare, plant = bare_physics(scenario), plant_alone(scenario)
+    plant()  # untimed: loads (or compiles) the plant's kernels
+    tb, tp = [], []
+    for _ in range(repeats):
+        tb.append(median_time(bare, 1)[0])
+        tp.append(median_time(plant, 1)[0])
+    b, p = statistics.median(tb), statistics.median(tp)
+    ratio = statistics.median(x / y for x, y in zip(tp, tb))  # each repeat against its own bare run
+    probe = MujocoPlant(scenario)
+    path = ("one compiled call per law period" if probe._period_kernel() is not None else
+            "one compiled call per inner step" if probe._compiled() is not None else "numpy")
+    print(f"plant alone (MujocoPlant.step, hover command, {path}): {p:.3f} s against bare physics "
+          f"{b:.3f} s; ratio plant / bare physics (median of the repeats' ratios): {ratio:.2f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -152,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     b, l, r = (row[1] for row in rows)
     print(f"ratio 2/1 (loop / bare physics): {l / b:.2f}")
     print(f"ratio 3/2 (recording on / off):  {r / l:.3f}")
+    print_plant_alone(scenario, args.repeats)
     return 0
 
 
