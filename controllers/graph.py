@@ -122,6 +122,11 @@ class Topology:
         return self.L + self.B
 
     @cached_property
+    def slowest_mode(self) -> float:
+        """The smallest real part of the eigenvalues of H [-] (> 0 with a spanning tree)."""
+        return float(np.linalg.eigvals(self.H).real.min())
+
+    @cached_property
     def zeta(self) -> np.ndarray:
         """(N,) Lemma 1 weights zeta = (H^T)^{-1} 1_N, all positive."""
         return np.linalg.solve(self.H.T, np.ones(self.n_followers))

@@ -11,6 +11,9 @@ This is a necessary condition: the law's own dynamics can only be slower.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import os
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -169,3 +172,176 @@ def predict_settling(
     if above.size == 0:
         return 0.0
     return float(t[above[-1] + 1]) if above[-1] + 1 <= n_steps else float("inf")
+
+
+# --------------------------------------------------------------------------- the verdict
+#: The feasibility verdict asks the preview's settling time to beat T_p by this factor:
+#: feasible iff (1 + FEASIBILITY_MARGIN) * predicted_settling <= T_p. The preview's
+#: error against the simulated settling time is within this margin over the envelope
+#: sweep (README, "Prescribed time on the vehicles").
+FEASIBILITY_MARGIN = 0.2
+#: The slow bracket of the preview: the attitude loop's lag times this factor. A
+#: first-order lag at the loop's -3 dB bandwidth leaves out the phase of the rotor lag
+#: and the sample hold; the verdict must hold for the slower reduction too.
+SLOW_LAG = 2.0
+#: The brackets of the preview: the attitude lag's scale in each.
+BRACKETS = (1.0, SLOW_LAG)
+
+
+def flown_for(scenario, spec, plant, *, tp: float | None = None):
+    """A fresh :class:`~ptf_mujoco.realise.Flown` for this spec on this plant (``tp`` replaces the spec's T_p)."""
+    from .realise import build_flown
+
+    if tp is not None and spec.kind == "ptf":
+        spec = dataclasses.replace(spec, tp=tp)
+    design = plant.design
+    inner_bw = None if design is None else float(design.loops["vel_xy"].bandwidth)
+    accel = None
+    if scenario.mujoco is not None:
+        accel = plant.params.gravity * math.tan(scenario.mujoco.tilt_max)
+    return build_flown(spec, scenario, dt=plant.dt, inner_bandwidth=inner_bw, accel_max=accel)
+
+
+class Preview:
+    """The preview of one spec from one start, for any T_p: the settling time of each bracket.
+
+    With the compiled backend and a law on reference states that the compiled reference
+    layer covers, every bracket flies in one call of
+    :func:`ptf_mujoco.preview_kernel.preview_brackets`, which stops once all brackets are
+    settled and the filter passes the commands through; otherwise each bracket is a
+    full-horizon :func:`predict_settling` in numpy (the reference).
+    """
+
+    def __init__(self, scenario, spec, plant, horizon: float):
+        mj = scenario.mujoco
+        self.scenario, self.spec, self.plant, self.horizon = scenario, spec, plant, horizon
+        self.accel = plant.params.gravity * math.tan(mj.tilt_max)
+        self.dt = mj.outer_dt
+        self.n_steps = int(round(horizon / self.dt))
+        self._tables = None
+        self.backend = "numpy"  # of the last call
+        self.periods = self.n_steps + 1  # law periods the last call previewed (per bracket)
+
+    def path(self, t):
+        return self.scenario.leader_position + self.scenario.leader_velocity.integral(t)
+
+    def settling(self, tp: float | None) -> tuple[float, ...]:
+        """Predicted settling time [s] of each bracket of :data:`BRACKETS` for this T_p."""
+        flown = flown_for(self.scenario, self.spec, self.plant, tp=tp)
+        compiled = _compiled_spec(flown)
+        if compiled is None:
+            self.backend, self.periods = "numpy", self.n_steps + 1
+            return tuple(self._numpy(flown if i == 0 else flown_for(self.scenario, self.spec, self.plant, tp=tp), s)
+                         for i, s in enumerate(BRACKETS))
+        self.backend = "numba"
+        return self._compiled(flown, compiled)
+
+    def _numpy(self, flown, lag_scale: float) -> float:
+        sc, mj = self.scenario, self.scenario.mujoco
+        return predict_settling(
+            flown, offsets=sc.offsets, follower_positions=sc.follower_positions, leader_path=self.path,
+            leader_velocity=sc.leader_velocity, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
+            accel_max=self.accel, inner=self.plant.design, settle_tol=sc.settle_tol, horizon=self.horizon,
+            dt=self.dt, lag_scale=lag_scale,
+        )
+
+    def _compiled(self, flown, compiled) -> tuple[float, ...]:
+        from .preview_kernel import QUIET_FRACTION, preview_brackets, quiet_window
+
+        sc, mj, inner = self.scenario, self.scenario.mujoco, self.plant.design
+        if self._tables is None:
+            t = np.arange(self.n_steps + 1) * self.dt
+            self._tables = (np.ascontiguousarray(self.path(t), dtype=float),
+                            np.ascontiguousarray(sc.leader_velocity(t), dtype=float))
+        p0, v0 = self._tables
+        kind, lp, cfg, rate = compiled
+        tracker = flown.tracker
+        h = self.dt  # one envelope step per law period, as predict_settling's default
+        bw = min(inner.loops["roll"].bandwidth, inner.loops["pitch"].bandwidth)
+        att = np.array([-np.expm1(-bw * h / s) for s in BRACKETS])
+        window = quiet_window(tracker.track_gain, rate)
+        quiet_steps = int(math.ceil(window / self.dt)) if math.isfinite(window) else self.n_steps + 2
+        topo = flown.law.topology
+        settle = np.empty(len(BRACKETS))
+        self.periods = preview_brackets(
+            kind, np.ascontiguousarray(topo.H, dtype=float), np.ascontiguousarray(topo.leader_links, dtype=float),
+            lp, tracker.h_max, tracker.track_gain, tracker.brake_accel,
+            -1.0 if tracker.leader_bandwidth is None else tracker.leader_bandwidth,
+            cfg is not None, np.zeros(1) if cfg is None else cfg,
+            np.ascontiguousarray(sc.follower_positions, dtype=float), np.ascontiguousarray(sc.offsets, dtype=float),
+            p0, v0, self.dt, mj.speed_max, mj.vspeed_max, self.accel,
+            np.asarray(inner.vel_kp, dtype=float), np.asarray(inner.vel_ki, dtype=float), att, 1,
+            sc.settle_tol, QUIET_FRACTION * sc.settle_tol, quiet_steps, settle,
+        )
+        return tuple(float(s) for s in settle)
+
+
+def _compiled_spec(flown):
+    """(kind, lp, cfg, reference rate) for the compiled preview, or None where only numpy previews ``flown``.
+
+    The compiled preview covers what the flight compiles (``Flown.kernel``: the
+    reference realisation of every law with a reference kernel, with or without the
+    filter); not a user law, nor the direct realisation.
+    """
+    if flown.kernel is None:
+        return None
+    kind, lp, cfg = flown.kernel
+    slope0 = float(np.max(flown.law.slope(np.zeros((1, 1)))))
+    return kind, lp, cfg, slope0 * flown.law.topology.slowest_mode
+
+
+def feasibility_report(scenario, spec, plant, tp: float | None, *, min_feasible_tp: bool = True) -> dict:
+    """Can these vehicles reach the formation by T_p from these initial states?
+
+    Two conditions, both checked before the vehicles fly:
+
+    - ``reach_time``: the earliest time every follower can physically be at its moving
+      slot within the speed and tilt envelope (necessary, whatever the law);
+    - ``predicted_settling``: the realised law -- the very command object that flies --
+      on an envelope-limited model of the vehicles (speed and acceleration limits, the
+      inner velocity loop as a first-order lag).
+
+    ``feasible`` is true iff reach_time <= T_p, (1 + FEASIBILITY_MARGIN) times the
+    larger of ``predicted_settling`` and ``predicted_settling_slow`` (the preview with
+    the attitude lag times SLOW_LAG) is <= T_p, and the collision-avoidance filter is on
+    (``collision_avoidance``: the preview cannot foresee contacts). ``min_feasible_tp``
+    is the smallest T_p for which the verdict would say feasible from this start (inf
+    when the preview never settles, or without the filter). Where T_p is feasible it
+    costs nothing more; where it is not, the ptf gains of the candidate T_p need their
+    own preview, flown only with ``min_feasible_tp=True`` (otherwise the entry is None).
+    ``preview_backend`` says which preview ran ("numba" or "numpy").
+    """
+    mj = scenario.mujoco
+    accel = plant.params.gravity * math.tan(mj.tilt_max)
+    horizon = max(scenario.duration, tp or 0.0)
+    preview = Preview(scenario, spec, plant, horizon)
+    reach = check_feasibility(
+        tp=tp if tp is not None else scenario.duration, follower_positions=scenario.follower_positions,
+        offsets=scenario.offsets, leader_path=preview.path, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
+        accel_max=accel, horizon=horizon,
+    )
+    # The preview has no contacts: only the safety filter keeps the flown vehicles apart.
+    # Without it two thirds of the envelope's starts end in a collision that the preview
+    # cannot foresee, so the verdict does not vouch for such a run at any T_p.
+    guarded = spec.safety == "cbf"
+    brackets = preview.settling(tp)
+    periods = preview.periods
+    predicted, worst = brackets[0], max(brackets)
+    factor = 1.0 + FEASIBILITY_MARGIN
+    min_tp = max(reach.min_tp, factor * worst) if guarded else math.inf
+    if spec.kind == "ptf" and tp is not None and math.isfinite(min_tp) and min_tp > tp:
+        # the ptf gains depend on T_p: confirm the candidate with its own preview (a
+        # T_p above the requested one only makes the gains smaller, so this is only
+        # needed where the requested T_p is infeasible)
+        min_tp = max(min_tp, factor * max(preview.settling(min_tp))) if min_feasible_tp else None
+    d = reach.to_dict()
+    d["reach_time"] = d.pop("min_tp")
+    d["predicted_settling"] = predicted
+    d["predicted_settling_slow"] = worst
+    d["margin"] = FEASIBILITY_MARGIN
+    d["min_feasible_tp"] = None if min_tp is None else float(min_tp)
+    d["collision_avoidance"] = guarded
+    d["feasible"] = bool(guarded and tp is not None and reach.min_tp <= tp and factor * worst <= tp)
+    d["preview_backend"] = preview.backend
+    d["preview_periods"] = periods  # law periods the preview at the requested T_p flew
+    return d

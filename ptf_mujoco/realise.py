@@ -182,16 +182,25 @@ class Flown:
         """
         return self.feedforward == "leader_state" or self.realisation == "reference"
 
+    #: The compiled law period (:attr:`kernel`): (kind, law constants, filter constants or None).
+    kernel: tuple | None = None
+
     def reset(self, p_bar: np.ndarray) -> None:
         if self.tracker is not None:
             self.tracker.reset(p_bar)
+            self._est = np.zeros(2 * self.tracker.r.shape[1] + 1)  # the compiled leader tracker
 
     def command(self, t: float, dt: float, law, p_bar: np.ndarray, p0: np.ndarray,
                 v: np.ndarray, v0: np.ndarray) -> np.ndarray:
         """Velocity commands (N, n) [m/s] for [t, t + dt] from what the followers measure.
 
-        ``law`` is the law on the graph in force at t (links may drop out).
+        ``law`` is the law on the graph in force at t (links may drop out). With
+        :attr:`kernel` set, the whole period is one compiled call
+        (``ptf_controllers.command_kernel.reference_command_into``: the same steps as
+        the numpy code below, on the tracker's reference states).
         """
+        if self.kernel is not None:
+            return self._command_compiled(t, dt, law, p_bar, p0, v0)
         if self.tracker is not None:
             u = self.tracker(t, dt, p_bar, p0, law=law)
         else:
@@ -203,6 +212,21 @@ class Flown:
         if self.safety is not None:
             u = self.safety(np.vstack([p0, p_bar + self.offsets]), u, v0)
         return u
+
+    def _command_compiled(self, t, dt, law, p_bar, p0, v0) -> np.ndarray:
+        from ptf_controllers.command_kernel import reference_command_into
+
+        kind, lp, cfg = self.kernel
+        tr, topo = self.tracker, law.topology
+        out = np.empty_like(tr.r)
+        _, steps = reference_command_into(
+            kind, topo.H, topo.leader_links, lp, tr.h_max, tr.track_gain, tr.brake_accel,
+            -1.0 if tr.leader_bandwidth is None else tr.leader_bandwidth, self._est, tr.r,
+            np.ascontiguousarray(p_bar, dtype=float), np.ascontiguousarray(p0, dtype=float),
+            np.ascontiguousarray(v0, dtype=float), self._offsets_c, float(t), float(dt),
+            cfg is not None, self._no_cfg if cfg is None else cfg, out)
+        tr.substeps += steps
+        return out
 
 
 def _kernel_for(law):
@@ -234,7 +258,33 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
         flown.offsets = scenario.offsets
     else:
         flown.flown["safety"] = {"mode": "none"}
+    flown.kernel = _command_kernel(flown)
+    if flown.kernel is not None:
+        flown._offsets_c = np.ascontiguousarray(np.broadcast_to(
+            scenario.offsets if flown.offsets is None else flown.offsets,
+            (scenario.n_followers, scenario.dimension)), dtype=float)
+        flown._no_cfg = np.zeros(1)
     return flown
+
+
+def _command_kernel(flown: Flown) -> tuple | None:
+    """(kind, law constants, filter constants or None) of the compiled law period, or None.
+
+    The compiled period covers the reference realisation of every law with a reference
+    kernel (``reference_kernel.kernel_spec``), with or without the filter: not a user
+    law, the direct realisation, a missing numba or ``PTF_MUJOCO_NO_JIT``.
+    """
+    if flown.realisation != "reference" or flown.tracker is None or flown.tracker.kernel is None:
+        return None
+    if flown.safety is not None and getattr(flown.safety, "backend", "numpy") != "numba":
+        return None
+    from ptf_controllers.reference_kernel import kernel_spec
+
+    spec = kernel_spec(flown.law)
+    if spec is None:
+        return None
+    cfg = None if flown.safety is None else np.ascontiguousarray(flown.safety.kernel_config(), dtype=float)
+    return spec[0], np.ascontiguousarray(spec[1], dtype=float), cfg
 
 
 def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: float | None):

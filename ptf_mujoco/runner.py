@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import copy
-import dataclasses
-import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -19,20 +17,11 @@ from .metrics import (
     min_separation,
     power_summary,
 )
+from .feasibility import FEASIBILITY_MARGIN, SLOW_LAG, feasibility_report, flown_for  # noqa: F401 (re-exported)
 from .plants import KinematicPlant, Plant
-from .realise import Flown, LawError, build_flown
+from .realise import Flown, LawError
 from .result import RunResult
 from .scenario import ControllerSpec, Scenario
-
-#: The feasibility verdict asks the preview's settling time to beat T_p by this factor:
-#: feasible iff (1 + FEASIBILITY_MARGIN) * predicted_settling <= T_p. The preview's
-#: error against the simulated settling time is within this margin over the envelope
-#: sweep (README, "Prescribed time on the vehicles").
-FEASIBILITY_MARGIN = 0.2
-#: The slow bracket of the preview: the attitude loop's lag times this factor. A
-#: first-order lag at the loop's -3 dB bandwidth leaves out the phase of the rotor lag
-#: and the sample hold; the verdict must hold for the slower reduction too.
-SLOW_LAG = 2.0
 
 
 @dataclass
@@ -128,88 +117,6 @@ class _LawSchedule:
         return {"link_drops": out}
 
 
-def _flown_for(scenario: Scenario, spec: ControllerSpec, plant: Plant, *, tp: float | None = None) -> Flown:
-    """A fresh :class:`Flown` for this spec on this plant (``tp`` replaces the spec's T_p)."""
-    if tp is not None and spec.kind == "ptf":
-        spec = dataclasses.replace(spec, tp=tp)
-    design = plant.design
-    inner_bw = None if design is None else float(design.loops["vel_xy"].bandwidth)
-    accel = None
-    if scenario.mujoco is not None:
-        accel = plant.params.gravity * math.tan(scenario.mujoco.tilt_max)
-    return build_flown(spec, scenario, dt=plant.dt, inner_bandwidth=inner_bw, accel_max=accel)
-
-
-def feasibility_report(scenario: Scenario, spec: ControllerSpec, plant: Plant, tp: float | None) -> dict:
-    """Can these vehicles reach the formation by T_p from these initial states?
-
-    Two conditions, both checked before the vehicles fly:
-
-    - ``reach_time``: the earliest time every follower can physically be at its moving
-      slot within the speed and tilt envelope (necessary, whatever the law);
-    - ``predicted_settling``: the realised law -- the very command object that flies --
-      on an envelope-limited model of the vehicles (speed and acceleration limits, the
-      inner velocity loop as a first-order lag).
-
-    ``feasible`` is true iff reach_time <= T_p, (1 + FEASIBILITY_MARGIN) times the
-    larger of ``predicted_settling`` and ``predicted_settling_slow`` (the preview with
-    the attitude lag times SLOW_LAG) is <= T_p, and the collision-avoidance filter is on
-    (``collision_avoidance``: the preview cannot foresee contacts). ``min_feasible_tp``
-    is the smallest T_p for which the verdict would say feasible from this start (inf
-    when the preview never settles, or without the filter).
-    """
-    from .feasibility import check_feasibility, predict_settling
-
-    mj = scenario.mujoco
-    g = plant.params.gravity
-    accel = g * math.tan(mj.tilt_max)
-
-    def path(t):
-        return scenario.leader_position + scenario.leader_velocity.integral(t)
-
-    horizon = max(scenario.duration, tp or 0.0)
-    reach = check_feasibility(
-        tp=tp if tp is not None else scenario.duration, follower_positions=scenario.follower_positions,
-        offsets=scenario.offsets, leader_path=path, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
-        accel_max=accel, horizon=horizon,
-    )
-    def preview(t_p: float | None, lag_scale: float = 1.0) -> float:
-        return predict_settling(
-            _flown_for(scenario, spec, plant, tp=t_p), offsets=scenario.offsets,
-            follower_positions=scenario.follower_positions, leader_path=path,
-            leader_velocity=scenario.leader_velocity, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
-            accel_max=accel, inner=plant.design, settle_tol=scenario.settle_tol, horizon=horizon, dt=mj.outer_dt,
-            lag_scale=lag_scale,
-        )
-
-    def bound(t_p: float | None) -> tuple[float, float]:
-        """The nominal preview and the worse of it and the slow bracket."""
-        nominal = preview(t_p)
-        return nominal, max(nominal, preview(t_p, SLOW_LAG))
-
-    # The preview has no contacts: only the safety filter keeps the flown vehicles apart.
-    # Without it two thirds of the envelope's starts end in a collision that the preview
-    # cannot foresee, so the verdict does not vouch for such a run at any T_p.
-    guarded = spec.safety == "cbf"
-    predicted, worst = bound(tp)
-    factor = 1.0 + FEASIBILITY_MARGIN
-    min_tp = max(reach.min_tp, factor * worst) if guarded else math.inf
-    if spec.kind == "ptf" and tp is not None and math.isfinite(min_tp) and min_tp > tp:
-        # the ptf gains depend on T_p: confirm the candidate with its own preview (a
-        # T_p above the requested one only makes the gains smaller, so this is only
-        # needed where the requested T_p is infeasible)
-        min_tp = max(min_tp, factor * bound(min_tp)[1])
-    d = reach.to_dict()
-    d["reach_time"] = d.pop("min_tp")
-    d["predicted_settling"] = predicted
-    d["predicted_settling_slow"] = worst
-    d["margin"] = FEASIBILITY_MARGIN
-    d["min_feasible_tp"] = float(min_tp)
-    d["collision_avoidance"] = guarded
-    d["feasible"] = bool(guarded and tp is not None and reach.min_tp <= tp and factor * worst <= tp)
-    return d
-
-
 def make_plant(scenario: Scenario) -> Plant:
     if scenario.plant == "kinematic":
         return KinematicPlant(scenario)
@@ -219,12 +126,14 @@ def make_plant(scenario: Scenario) -> Plant:
 
 
 def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None = None, *,
-                   before_flight=None) -> ControllerRun:
+                   before_flight=None, min_feasible_tp: bool = True) -> ControllerRun:
     """Fly one controller on a (reset) plant for the scenario's duration.
 
     On vehicles the feasibility verdict is computed before the flight; ``before_flight``,
     when given, is called with (spec, verdict dict) then, so a caller can report an
-    infeasible T_p before anything flies.
+    infeasible T_p before anything flies. ``min_feasible_tp=False`` leaves the verdict's
+    smallest feasible T_p uncomputed (None) where it would need previews of its own
+    (:func:`ptf_mujoco.feasibility.feasibility_report`).
     """
     if scenario.plant == "kinematic":  # compiled where ptf_mujoco.kinematic_kernel covers the law
         from .kinematic_kernel import run_compiled
@@ -232,12 +141,12 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
         if (compiled := run_compiled(scenario, spec, plant)) is not None:
             return compiled
     plant = plant if plant is not None else make_plant(scenario)
-    flown = _flown_for(scenario, spec, plant)
+    flown = flown_for(scenario, spec, plant)
     tp = spec.tp if spec.tp is not None else scenario.tp
     verdict = None
     if scenario.plant == "mujoco":
         try:
-            verdict = feasibility_report(scenario, spec, plant, tp)
+            verdict = feasibility_report(scenario, spec, plant, tp, min_feasible_tp=min_feasible_tp)
         except LawError as exc:  # a user law that breaks in the preview: no verdict; the flight decides
             verdict = {"feasible": False, "reach_time": None, "predicted_settling": None,
                        "preview_error": str(exc)}
