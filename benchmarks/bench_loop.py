@@ -2,35 +2,36 @@
 
 Run by hand (not a test)::
 
-    python benchmarks/bench_loop.py [--quick] [--repeats R] [--scenario FILE]
+    python benchmarks/bench_loop.py [--quick] [--repeats R] [--scenario FILE] [--fresh N]
 
-Times, each as the median of ``R`` repeats:
+Times, each as the median of ``R`` repeats, run interleaved (1, 2, 3, 1, 2, 3, ...) so
+that a noisy machine's drifts hit all alike:
 
-1. **bare physics**: ``mj_step`` on the scenario's model (``models/quad_swarm.xml``)
-   with fixed hover controls, for the scenario's number of physics steps, in one
-   ``mj_step(nstep=...)`` call (the floor no controller can go below);
-2. **loop**: the full scenario with recording off (``runner.run_scenario``: plant
-   reset, formation law, inner loop, sampling, metrics and feasibility report);
-3. **loop + recording**: 2 plus ``record.record_run`` of every run to a temporary
-   ``.rrd`` file.
+1. **bare physics**: ``mj_step`` on the scenario's model with fixed hover controls, for
+   the scenario's number of physics steps, in one ``mj_step(nstep=...)`` call (the floor
+   no controller can go below);
+2. **whole warm run**: the full scenario with recording off (``runner.run_scenario``:
+   plant reset, the feasibility verdict before the flight, the formation law, filter,
+   inner loop, sampling, metrics), and inside it the **verdict** (timed by a wrapper of
+   ``runner.feasibility_report``) and the **flight loop** (the run less the verdict);
+3. **loop + recording**: 2 plus ``record.record_run`` of every run to a temporary ``.rrd``.
 
-run interleaved (1, 2, 3, 1, 2, 3, ...) so that a noisy machine's drifts hit all three
-alike. Prints seconds, microseconds per physics step, the real-time factor (simulated /
-wall time) and the ratios 2/1 and 3/2, with ``nproc`` and the CPU model.
-Gains are designed once (python-control, in-process cache) in an untimed warm-up.
-``--quick`` shortens the scenario to 4 s.
-
-A last line times the **plant alone**: ``MujocoPlant.step`` with a fixed hover command
-(zero velocity for the followers, the leader on its plan) over the scenario's law
-periods, interleaved with bare physics again, as the ratio plant / bare physics (the
-cost of the inner loop, drag, checks and separation tracking on top of ``mj_step``),
-the median of the ratios of each repeat's two runs.
+Then the **plant alone**: ``MujocoPlant.step`` with a fixed hover command (zero velocity
+for the followers, the leader on its plan) over the scenario's law periods, interleaved
+with bare physics again, as the ratio plant / bare physics (the cost of the inner loop,
+drag, checks and separation tracking on top of ``mj_step``), the median of the ratios
+of each repeat's two runs. And, with ``--fresh N`` (default 3; 0 skips it), a **fresh
+process**: ``ptf-mujoco run SCENARIO --no-rrd`` in a new interpreter, N times (median),
+against the same run warm in this process. Prints seconds, microseconds per physics
+step, the real-time factor and the ratios, with ``nproc`` and the CPU model, and each
+target of the testbed's speed budget as met or missed.
+Gains are designed once (in-process cache) in an untimed warm-up. ``--quick`` shortens
+the scenario to 4 s (shorter than its T_p: the verdict then previews 7 s).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import platform
 import statistics
@@ -112,6 +113,14 @@ def plant_alone(scenario) -> Callable[[], None]:
     return run
 
 
+def step_path(plant) -> str:
+    """How the plant steps a law period (older trees, benchmarked for comparison, lack the newer paths)."""
+    period = getattr(plant, "_period_kernel", None)
+    if period is not None and period() is not None:
+        return "one compiled call per law period"
+    return "one compiled call per inner step" if plant._compiled() is not None else "numpy"
+
+
 def print_plant_alone(scenario, repeats: int) -> None:
     """Time :func:`plant_alone` interleaved with :func:`bare_physics`; print the ratio."""
     from ptf_mujoco.mujoco_plant import MujocoPlant
@@ -124,11 +133,57 @@ def print_plant_alone(scenario, repeats: int) -> None:
         tp.append(median_time(plant, 1)[0])
     b, p = statistics.median(tb), statistics.median(tp)
     ratio = statistics.median(x / y for x, y in zip(tp, tb))  # each repeat against its own bare run
-    probe = MujocoPlant(scenario)
-    path = ("one compiled call per law period" if probe._period_kernel() is not None else
-            "one compiled call per inner step" if probe._compiled() is not None else "numpy")
+    path = step_path(MujocoPlant(scenario))
     print(f"plant alone (MujocoPlant.step, hover command, {path}): {p:.3f} s against bare physics "
           f"{b:.3f} s; ratio plant / bare physics (median of the repeats' ratios): {ratio:.2f}")
+
+
+#: The speed budget: (name, limit) of each ratio this benchmark checks.
+TARGETS = (("flight loop / bare physics", 1.4), ("whole warm run / bare physics", 1.7))
+#: A fresh process may take this much longer than the same run warm [s].
+FRESH_EXTRA = 1.5
+
+
+def timed_verdicts() -> list[float]:
+    """Wrap ``runner.feasibility_report`` with a timer; returns the list it appends to [s]."""
+    from ptf_mujoco import runner
+
+    spent: list[float] = []
+    inner = runner.feasibility_report
+
+    def timed(*args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return inner(*args, **kw)
+        finally:
+            spent.append(time.perf_counter() - t0)
+
+    runner.feasibility_report = timed
+    return spent
+
+
+def fresh_process(scenario_path: Path, duration: float | None, repeats: int) -> list[float]:
+    """Wall times [s] of ``ptf-mujoco run SCENARIO --no-rrd`` in new interpreters."""
+    import subprocess
+
+    times = []
+    with tempfile.TemporaryDirectory(prefix="ptf-bench-fresh-") as tmp:
+        scen = scenario_path
+        if duration is not None:  # a shortened copy, next to nothing else
+            text = scenario_path.read_text()
+            import re
+
+            scen = Path(tmp) / scenario_path.name
+            scen.write_text(re.sub(r"(?m)^duration\s*=\s*[0-9.eE+-]+", f"duration = {duration!r}", text, count=1))
+        for i in range(repeats):
+            cmd = [sys.executable, "-m", "ptf_mujoco.cli", "run", str(scen), "--no-rrd", "--force",
+                   "--out", str(Path(tmp) / f"run{i}")]
+            t0 = time.perf_counter()
+            done = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+            times.append(time.perf_counter() - t0)
+            if done.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-400:]}")
+    return times
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -137,15 +192,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="shorten the scenario to 4 s")
     ap.add_argument("--repeats", type=int, default=5, help="repeats per measurement (median)")
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="a MuJoCo scenario")
+    ap.add_argument("--fresh", type=int, default=3, help="fresh-process runs (0: skip)")
     args = ap.parse_args(argv)
 
     from ptf_mujoco.record import record_run
     from ptf_mujoco.runner import run_scenario
     from ptf_mujoco.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    if args.quick:
-        scenario = dataclasses.replace(scenario, duration=4.0)
+    duration = 4.0 if args.quick else None
+    scenario = load_scenario(args.scenario, duration=duration)
     n_steps = scenario.n_steps
     print(f"nproc {os.cpu_count()}, CPU {cpu_model()}, python {platform.python_version()}, "
           f"numpy {np.__version__}")
@@ -157,47 +212,63 @@ def main(argv: list[str] | None = None) -> int:
           f"{scenario.n_followers + 1} vehicles; median of {args.repeats}")
 
     t0 = time.perf_counter()
-    run_scenario(dataclasses.replace(scenario, duration=0.1))  # designs the gains (cached)
+    run_scenario(load_scenario(args.scenario, duration=0.1))  # designs the gains, loads the kernels
     warm = time.perf_counter() - t0
 
     tmp = tempfile.TemporaryDirectory(prefix="ptf-bench-")
     edges = scenario.topology.edges()
+    verdicts = timed_verdicts()
+    verdict_times: list[float] = []
 
     def loop() -> None:
+        n = len(verdicts)
         run_scenario(scenario)
+        verdict_times.append(sum(verdicts[n:]))
 
     def loop_rec() -> None:
         for i, r in enumerate(run_scenario(scenario)):
             record_run(r.result, Path(tmp.name) / f"trace{i}.rrd", edges=edges,
                        slot_offsets=scenario.offsets)
 
-    # interleaved (bare, loop, loop + recording) per repeat, so slow drifts of a noisy
-    # machine hit all three alike
-    labels = ("bare physics", "loop, no recording", "loop + recording")
+    labels = ("bare physics", "whole warm run", "loop + recording")
     fns = (bare_physics(scenario), loop, loop_rec)
     times: list[list[float]] = [[], [], []]
     for _ in range(args.repeats):
         for i, fn in enumerate(fns):
             times[i].append(median_time(fn, 1)[0])
-    rows = [(label, statistics.median(ts), ts) for label, ts in zip(labels, times)]
     tmp.cleanup()
+    flight = [w - v for w, v in zip(times[1], verdict_times)]
+    rows = [("bare physics", times[0]), ("whole warm run", times[1]), ("  verdict", verdict_times),
+            ("  flight loop", flight), ("loop + recording", times[2])]
 
-    print(f"warm-up (gain design, python-control import, numba load or compile): {warm:.2f} s, untimed")
+    print(f"warm-up (gain design or its cache, numba load or compile): {warm:.2f} s, untimed")
     from ptf_mujoco.mujoco_plant import MujocoPlant
 
     probe = MujocoPlant(scenario)
-    fused = probe._compiled() is not None
-    print(f"inner loop backend: {probe.ctrl.backend}"
-          f"{' (one compiled call per inner step)' if fused else ''}; "
-          f"set PTF_MUJOCO_NO_JIT=1 for the numpy reference")
+    path = step_path(probe)
+    print(f"inner loop backend: {probe.ctrl.backend} ({path}); set PTF_MUJOCO_NO_JIT=1 for the numpy reference")
     print(f"{'':22s} {'seconds':>8s} {'us/step':>8s} {'RT factor':>9s}   all runs [s]")
-    for i, (label, med, times) in enumerate(rows, 1):
-        print(f"{i}. {label:19s} {med:8.3f} {med / n_steps * 1e6:8.1f} {scenario.duration / med:9.1f}   "
-              + " ".join(f"{t:.3f}" for t in times))
-    b, l, r = (row[1] for row in rows)
-    print(f"ratio 2/1 (loop / bare physics): {l / b:.2f}")
-    print(f"ratio 3/2 (recording on / off):  {r / l:.3f}")
+    med = {}
+    for label, ts in rows:
+        m = med[label.strip()] = statistics.median(ts)
+        print(f"{label:22s} {m:8.3f} {m / n_steps * 1e6:8.1f} {scenario.duration / m:9.1f}   "
+              + " ".join(f"{t:.3f}" for t in ts))
+    b = med["bare physics"]
+    ratios = {TARGETS[0][0]: statistics.median(f / x for f, x in zip(flight, times[0])),
+              TARGETS[1][0]: statistics.median(w / x for w, x in zip(times[1], times[0]))}
+    for name, limit in TARGETS:
+        r = ratios[name]
+        print(f"ratio {name}: {r:.2f} (target <= {limit:g}: {'met' if r <= limit else 'MISSED'})")
+    print(f"ratio recording on / off:  {med['loop + recording'] / med['whole warm run']:.3f}")
+    print(f"bare physics {b / n_steps * 1e6:.1f} us/step, real-time factor {scenario.duration / b:.1f}")
     print_plant_alone(scenario, args.repeats)
+    if args.fresh > 0:
+        fresh = fresh_process(Path(args.scenario), duration, args.fresh)
+        f = statistics.median(fresh)
+        extra = f - med["whole warm run"]
+        print(f"fresh process `ptf-mujoco run {Path(args.scenario).name} --no-rrd`: {f:.2f} s (median of "
+              f"{args.fresh}: {' '.join(f'{t:.2f}' for t in fresh)}), {extra:.2f} s longer than the same run warm "
+              f"(target <= {FRESH_EXTRA:g} s: {'met' if extra <= FRESH_EXTRA else 'MISSED'})")
     return 0
 
 
