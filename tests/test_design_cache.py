@@ -246,3 +246,28 @@ def test_a_fresh_process_with_its_design_stored_never_imports_control_or_matplot
     assert report["status"] == "ok"
     assert report["t_end"] == pytest.approx(0.5, abs=0.011)  # flown to the end (10 ms outer steps)
     assert entry.stat().st_mtime_ns == stamp  # read, not written again
+
+
+_IMPORT_ALL = """
+import importlib, json, pkgutil, sys
+import ptf_controllers, ptf_mujoco
+names = [f"{pkg.__name__}.{m.name}" for pkg in (ptf_controllers, ptf_mujoco) for m in pkgutil.iter_modules(pkg.__path__)
+         if not m.ispkg]
+for name in names:
+    importlib.import_module(name)
+heavy = ("control", "matplotlib", "rerun", "tqdm", "ray", "scipy.signal", "scipy.stats")
+found = sorted(m for m in sys.modules if any(m == h or m.startswith(h + ".") for h in heavy))
+print(json.dumps({"modules": len(names), "heavy": found}))
+"""
+
+
+def test_no_module_imports_python_control_matplotlib_or_rerun_at_the_top():
+    # Every module of both packages imported in one fresh interpreter: python-control
+    # (with scipy.signal and scipy.stats), matplotlib, rerun, tqdm and ray must wait for
+    # the function that needs them (a design, a plot, a recording, a progress bar, a
+    # cluster), so a flight's start-up never pays for them.
+    out = subprocess.run([sys.executable, "-c", _IMPORT_ALL], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    assert report["modules"] > 40  # both packages were walked (52 modules when written)
+    assert report["heavy"] == []
