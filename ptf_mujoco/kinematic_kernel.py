@@ -21,9 +21,9 @@ What it covers, and where it does the same float operations as the numpy code:
   fused chain of BLAS ddot for N n < 16;
 - the elementwise operations are those of the numpy laws, in the same order, except
   that powers and tanh come from the C library while numpy evaluates them with its SIMD
-  routines, which differ from it by one unit in the last place in a few percent of the
+  routines, which differ from it by one unit in the last place for a share of the
   arguments. So the two trajectories differ by rounding only (tests/test_kinematic_kernel.py
-  states how much).
+  states how much; on the paper's examples the positions are the same to the last bit).
 
 Anything else (faults, measurement noise or latency, the safety filter, the reference
 realisation, user laws, feed-forward, matched gains, a plant that is not a

@@ -5,8 +5,8 @@ summed over j in order with fused multiply-adds, as BLAS dgemm sums ``H @ p_bar`
 1-D numpy calls dgemv, which orders the sum otherwise: the same numbers only on graphs
 whose rows are chains of exact products, as the paper's is), then the same elementwise
 expressions, the same Euler step and the same energy sum. What differs: powers and tanh
-come from the C library, while numpy's SIMD routines are off from it by one unit in the
-last place (ulp) in a few percent of the arguments.
+come from the C library, while numpy's SIMD routines differ from it by one unit in the
+last place (ulp) for a share of the arguments (here about 5 % for pow, 30 % for tanh).
 
 So, at equal positions, a command differs from numpy's by a few ulp of itself (every
 term of these laws has the sign of the command: no cancellation), plus in 1-D the sum
@@ -237,6 +237,7 @@ def test_random_graphs_and_starts_fly_the_same_as_the_python_loop(seed, monkeypa
 
 
 # --------------------------------------------------------------------------- diverging runs
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # the numpy loop's, as it diverges
 @pytest.mark.parametrize("dt, k, reason", [
     # k dt = 3: each step maps the error e to -2 e; the command -k e overflows first
     (1e-2, 300.0, "follower1: the law's command is not finite at t = "),
@@ -278,8 +279,10 @@ def test_faults_fly_in_the_python_loop(change):
 
 @pytest.mark.parametrize("change", [
     dict(feedforward="neighbour_velocity"),
-    dict(kind="python", law_object=None),
+    dict(kind="python", law="saturated_linear:SaturatedLinear"),
     dict(realisation="reference", sign="tanh"),
+    dict(safety="cbf"),
+    dict(gains="matched", sign="tanh"),
 ])
 def test_options_it_does_not_cover_are_not_flown(change):
     sc = load_scenario(SCENARIOS / "paper_example1_case1.toml")
