@@ -118,22 +118,42 @@ def _autogroup() -> bool:
 
 
 def _warm_line(report: dict) -> str:
-    parts = [f"pid {pid}: {1e3 * s:.2f} ms, {n} warm-up run{'s' if n != 1 else ''}"
-             for pid, (s, n) in sorted(report["workers"].items())]
+    """Each worker's warm-up (its initializer's), runs and their CPU time, on one line."""
+    parts = []
+    for pid, w in sorted(report["workers"].items()):
+        n = w.get("warm_up_runs", 0)
+        parts.append(f"pid {pid}: warm-up {1e3 * w.get('warm_up_s', 0.0):.2f} ms ({n} run{'s' if n != 1 else ''}), "
+                     f"then {w['runs']} runs, {w['run_cpu_s']:.2f} s CPU")
     return "; ".join(parts)
+
+
+def critical_cpu(report: dict) -> float:
+    """CPU seconds on the busiest worker's path: its warm-up and its runs [s].
+
+    On free cores (one per worker) the flights take about this long after the pool
+    starts; the runs' CPU time does not depend on how many other processes share the
+    cores, their wall time does.
+    """
+    return max(w.get("warm_up_s", 0.0) + w["run_cpu_s"] for w in report["workers"].values())
 
 
 # --------------------------------------------------------------------------- cold runs
 def child(workers: int, start: int, runs: int) -> int:
-    """The flying stage in this fresh process; prints its phases as one JSON line."""
+    """The flying stage in this fresh process; prints its phases as one JSON line.
+
+    ``setup_cpu`` is this process's CPU time [s] up to its first run: interpreter start,
+    imports, ``load_sweep`` and ``sweep.warm_up`` (which ``_run_local`` then finds done).
+    """
     t_imports = time.perf_counter() - _T_START
     t0 = time.perf_counter()
     plan = sw.load_sweep(ENVELOPE, samples=SAMPLES).plan
     t_load = time.perf_counter() - t0
+    warm_s, _ = sw.warm_up(plan)
+    setup_cpu = time.process_time()
     res = sweep_wall(plan, bench_tasks(plan, start, runs), workers)
     rep = res["report"]
-    print(json.dumps({"imports": t_imports, "load_sweep": t_load, "fly": res["wall"],
-                      "parent_warm_up": rep["parent_warm_up"], "start_method": rep["start_method"],
+    print(json.dumps({"imports": t_imports, "load_sweep": t_load, "warm_up": warm_s, "fly": res["wall"],
+                      "setup_cpu": setup_cpu, "critical_cpu": critical_cpu(rep), "start_method": rep["start_method"],
                       "workers": {str(p): w for p, w in rep["workers"].items()}}))
     return 0
 
@@ -148,6 +168,7 @@ def cold_wall(workers: int, start: int, runs: int) -> tuple[float, dict]:
                           "--runs", str(runs)], capture_output=True, text=True, check=True, cwd=ROOT)
     wall, c1 = time.perf_counter() - t0, _cpu()
     phases = json.loads(out.stdout.strip().splitlines()[-1])
+    phases["workers"] = {int(p): w for p, w in phases["workers"].items()}
     phases["cpu_share"] = (c1 - c0) / wall
     return wall, phases
 
@@ -266,7 +287,7 @@ def main() -> int:
     sim = len(tasks) * dur
     print(f"\n2. {len(tasks)} runs of {dur:g} s (start {start}, cycled over the {len(plan.groups)} groups), "
           f"warm parent, {args.rounds} round(s) of 1 worker, bare mj_step, {n} workers")
-    ratios, aggs, bares = [], [], []
+    ratios, aggs, bares, est = [], [], [], []
     for rnd in range(args.rounds):
         load0 = os.getloadavg()[0]
         one = sweep_wall(plan, tasks, 1)
@@ -274,20 +295,20 @@ def main() -> int:
         many = sweep_wall(plan, tasks, n)
         ratios.append(one["wall"] / many["wall"])
         aggs.append(sim / many["wall"])
+        est.append(critical_cpu(one["report"]) / critical_cpu(many["report"]))
         print(f"   round {rnd + 1}: 1 worker {one['wall']:6.2f} s ({sim / one['wall']:5.1f} sim s/s, "
               f"{one['cpu_per_run']:.3f} s CPU/run, {one['cpu_share']:.2f} CPUs); {n} workers {many['wall']:6.2f} s "
               f"({aggs[-1]:5.1f} sim s/s, {many['cpu_per_run']:.3f} s CPU/run, {many['cpu_share']:.2f} CPUs, "
-              f"by {many['report']['start_method']}); "
-              f"ratio {ratios[-1]:.2f}x; bare mj_step {bares[-1]:.1f}x real time; "
-              f"load average {load0:.2f} -> {os.getloadavg()[0]:.2f}")
-        print(f"            workers' warm-up (initializer): {_warm_line(many['report'])}")
+              f"by {many['report']['start_method']})")
+        print(f"            ratio {ratios[-1]:.2f}x; bare mj_step {bares[-1]:.1f}x real time; load average "
+              f"{load0:.2f} -> {os.getloadavg()[0]:.2f}; bound on free cores (the busiest worker's CPU path) {est[-1]:.2f}x")
+        print(f"            workers: {_warm_line(many['report'])}")
     if args.spawn:
         sp = sweep_wall(plan, tasks, n, method="spawn")
         print(f"   spawned pool: {sp['wall']:6.2f} s ({sim / sp['wall']:5.1f} sim s/s, {sp['cpu_share']:.2f} CPUs); "
-              f"workers' warm-up: "
-              f"{_warm_line(sp['report'])}")
+              f"workers: {_warm_line(sp['report'])}")
     bare = statistics.median(bares)
-    ratio, agg = statistics.median(ratios), statistics.median(aggs)
+    ratio, agg, ratio_free = statistics.median(ratios), statistics.median(aggs), statistics.median(est)
 
     cold = None
     if not args.no_cold:
@@ -296,25 +317,25 @@ def main() -> int:
         bare_c = bare_rtf(plan, start)
         cn, pn = cold_wall(n, start, len(tasks))
         for label, wall, ph in (("1 worker", c1, p1), (f"{n} workers", cn, pn)):
-            ph["parent_warm_up"] = ph["parent_warm_up"] or 0.0  # None: spawned workers warmed up themselves
             print(f"   {label:<10} {wall:6.2f} s ({sim / wall:5.1f} sim s/s, {ph['cpu_share']:.2f} CPUs): "
-                  f"imports {ph['imports']:.2f} s, "
-                  f"load_sweep {ph['load_sweep']:.2f} s, warm-up {ph['parent_warm_up']:.2f} s in the command, "
-                  f"flights to the last run {ph['fly'] - ph['parent_warm_up']:.2f} s")
-        warm_n = "; ".join(f"pid {p}: {1e3 * s:.2f} ms, {r} runs" for p, (s, r) in sorted(pn["workers"].items()))
-        print(f"   {n} workers' warm-up (initializer, by {pn['start_method']}): {warm_n}")
-        cold = (c1 / cn, sim / cn, bare_c)
-        print(f"   ratio {cold[0]:.2f}x; bare mj_step {bare_c:.1f}x real time")
+                  f"imports {ph['imports']:.2f} s, load_sweep {ph['load_sweep']:.2f} s, warm-up {ph['warm_up']:.2f} s "
+                  f"({ph['setup_cpu']:.2f} s CPU up to the first run), flights {ph['fly']:.2f} s")
+        print(f"   {n} workers (by {pn['start_method']}): {_warm_line(pn)}")
+        free_c = (p1["setup_cpu"] + p1["critical_cpu"]) / (pn["setup_cpu"] + pn["critical_cpu"])
+        cold = (c1 / cn, sim / cn, bare_c, free_c)
+        print(f"   ratio {cold[0]:.2f}x; bare mj_step {bare_c:.1f}x real time; bound on free cores (set-up CPU and the "
+              f"busiest worker's CPU path) {free_c:.2f}x")
 
-    print("\ntargets (wall clock; 'CPUs' above is the CPU time obtained per wall second: on free cores")
-    print(f"   about 1 for one worker and {n} for {n}; less means other work held the cores)")
-    print(f"   warm parent: {n} workers against 1 {ratio:.2f}x (>= 1.8x: {_verdict(ratio >= 1.8)}); "
-          f"aggregate {agg:.1f} sim s per wall s against bare mj_step's {bare:.1f}x on one core "
-          f"({_verdict(agg >= bare)})")
+    print("\ntargets, by the wall clock ('CPUs' is the CPU time obtained per wall second: on free cores about 1 for")
+    print(f"   one worker and {n} for {n}; less means other work held the cores. The 'bound on free cores' is the ratio")
+    print("   of the CPU times on the critical paths, which do not depend on the sharing; it leaves out the pool's IPC)")
+    print(f"   warm parent: {n} workers against 1 {ratio:.2f}x (>= 1.8x: {_verdict(ratio >= 1.8)}; "
+          f"bound on free cores {ratio_free:.2f}x); aggregate {agg:.1f} sim s per wall s against bare mj_step's "
+          f"{bare:.1f}x on one core ({_verdict(agg >= bare)})")
     if cold is not None:
-        print(f"   cold:        {n} workers against 1 {cold[0]:.2f}x (>= 1.8x: {_verdict(cold[0] >= 1.8)}); "
-              f"aggregate {cold[1]:.1f} sim s per wall s against bare mj_step's {cold[2]:.1f}x on one core "
-              f"({_verdict(cold[1] >= cold[2])})")
+        print(f"   cold:        {n} workers against 1 {cold[0]:.2f}x (>= 1.8x: {_verdict(cold[0] >= 1.8)}; "
+              f"bound on free cores {cold[3]:.2f}x); aggregate {cold[1]:.1f} sim s per wall s against bare mj_step's "
+              f"{cold[2]:.1f}x on one core ({_verdict(cold[1] >= cold[2])})")
     if args.per_run:
         per_run_section(plan, args.repeats)
     return 0

@@ -178,9 +178,12 @@ def _worker_init(plan: Plan, parent: int, warm_q) -> None:
     warm_q.put((os.getpid(), warm_up(plan)))  # a forked worker finds it done: (~0 s, 0 runs)
 
 
-def _worker_fly(task: tuple[int, int]) -> tuple[int, int, list[str]]:
+def _worker_fly(task: tuple[int, int]) -> tuple[int, int, list[str], int, float]:
+    """One run in a worker: (sample, group index, row, worker pid, the run's CPU time [s])."""
     sample, gi = task
-    return sample, gi, fly(_WORKER["plan"], sample, gi)
+    c0 = time.process_time()
+    row = fly(_WORKER["plan"], sample, gi)
+    return sample, gi, row, os.getpid(), time.process_time() - c0
 
 
 def fly_batch(plan: Plan, batch: list[tuple[int, int]]) -> list[tuple[int, int, list[str]]]:
@@ -265,28 +268,34 @@ def _run_local(plan: Plan, tasks, workers: int, emit, *, method: str | None = No
     Returns
     -------
     dict
-        ``start_method`` (None in this process), ``parent_warm_up`` [s] (the warm-up in
-        this process before the workers were forked, or of the in-process run; None for
-        spawn) and ``workers``: per worker pid, its initializer's (warm-up [s], warm-up
-        runs flown).
+        How the work went (rows aside): ``start_method`` (None in this process),
+        ``parent_warm_up`` [s] (this process's warm-up before it forked the workers, or
+        before its own runs; None for spawn) and ``workers``: per worker pid a dict of
+        ``warm_up_s`` [s] and ``warm_up_runs`` (its initializer's warm-up), ``runs`` (runs
+        it flew) and ``run_cpu_s`` (their CPU time [s]).
     """
     tasks = handout_order(plan, list(tasks))
     if workers <= 1 or len(tasks) <= 1:
-        w = warm_up(plan)
+        secs, n = warm_up(plan)
+        c0 = time.process_time()
         for k, gi in tasks:
             emit(k, gi, fly(plan, k, gi))
-        return {"start_method": None, "parent_warm_up": w[0], "workers": {os.getpid(): w}}
+        me = {"warm_up_s": secs, "warm_up_runs": n, "runs": len(tasks), "run_cpu_s": time.process_time() - c0}
+        return {"start_method": None, "parent_warm_up": secs, "workers": {os.getpid(): me}}
     import multiprocessing as mp
 
     method = method or start_method()
     parent_warm = warm_up(plan)[0] if method == "fork" else None  # the workers inherit it
-    report = {"start_method": method, "parent_warm_up": parent_warm, "workers": {}}
+    per: dict[int, dict] = {}
     ctx = mp.get_context(method)
     warm_q = ctx.SimpleQueue()
     pool = ctx.Pool(min(workers, len(tasks)), initializer=_worker_init, initargs=(plan, os.getpid(), warm_q))
     try:
-        for k, gi, row in pool.imap_unordered(_worker_fly, tasks, chunksize=1):
+        for k, gi, row, pid, cpu in pool.imap_unordered(_worker_fly, tasks, chunksize=1):
             emit(k, gi, row)
+            w = per.setdefault(pid, {"runs": 0, "run_cpu_s": 0.0})
+            w["runs"] += 1
+            w["run_cpu_s"] += cpu
         pool.close()
     except BaseException:
         pool.terminate()
@@ -294,10 +303,10 @@ def _run_local(plan: Plan, tasks, workers: int, emit, *, method: str | None = No
     finally:
         pool.join()
     while not warm_q.empty():
-        pid, warm = warm_q.get()
-        report["workers"][pid] = warm
+        pid, (secs, n) = warm_q.get()
+        per.setdefault(pid, {"runs": 0, "run_cpu_s": 0.0}).update(warm_up_s=secs, warm_up_runs=n)
     warm_q.close()
-    return report
+    return {"start_method": method, "parent_warm_up": parent_warm, "workers": per}
 
 
 def _import_ray():

@@ -241,7 +241,8 @@ def test_workers_warm_up_once(reference, method):
     wall = sw.COLUMNS.index("wall_s")
     assert {key: r[:wall] + r[wall + 1:] for key, r in rows.items()} == expected  # exact, as in the file
     assert report["start_method"] == method and len(report["workers"]) == 2  # each reports its warm-up once
-    flown = [runs for _, runs in report["workers"].values()]
+    assert sum(w["runs"] for w in report["workers"].values()) == len(tasks)  # every run flown once
+    flown = [w["warm_up_runs"] for w in report["workers"].values()]
     # a forked worker inherits its parent's warm-up (no run of its own); a spawned one
     # flies one warm-up run per controller label, in its initializer, before its first run
     assert flown == ([0, 0] if method == "fork" else [len(plan.labels)] * 2)
