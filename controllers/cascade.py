@@ -67,6 +67,7 @@ class KernelState(NamedTuple):
     thrust: np.ndarray  # (M, 4) out
     status: np.ndarray  # (4, M) out
     out: np.ndarray  # (M, 10) out
+    rotation: np.ndarray  # (M, 9) out: R(q) of each vehicle, row-major
 
 
 def _load_kernel() -> Any:
@@ -284,6 +285,14 @@ class CascadeController:
         self._kv[1] = np.asarray(self._ob, dtype=float).ravel()
         self._kzeros3 = np.zeros((m, 3))  # stands in for absent optional inputs (never read)
         self._kzeros4 = np.zeros((m, 4))
+        # The output buffers of kernel_state, allocated once, and the diagnostics' views
+        # of them; kernel_state hands out the same KernelState while nothing it holds
+        # has changed (dt entries and heading are updated in place in par and kv).
+        thrust, status, out = np.empty((m, 4)), np.zeros((4, m), dtype=bool), np.zeros((m, 10))
+        self._kstate_buffers = (thrust, status, out, np.zeros((m, 9)))
+        self._kstate_views = (out[:, 7:], status[0], status[1], status[2], out[:, :3], out[:, 3], out[:, 4:7])
+        self._kstate: KernelState | None = None
+        self._kstate_bound = False  # the diagnostics are the views above
 
     def _set_dt(self, dt: float) -> None:
         """The exact discretisations for a step of ``dt`` [s]: command prefilter and rotor lag."""
@@ -327,17 +336,35 @@ class CascadeController:
         """What a compiled caller needs to run this controller's kernel for steps of ``dt`` [s].
 
         None with the numpy backend. The arrays are the controller's own state (updated
-        in place by the kernel) and fresh output buffers bound to its diagnostics.
+        in place by the kernel) and its output buffers, bound to its diagnostics
+        (``vel_cmd_limited``, ``speed_limited``, ``tilt_limited``, ``thrust_limited``,
+        ``acc_des``, ``wrench`` read them).
+
+        The output buffers are allocated once per controller and reused: every call
+        returns the same arrays (the same :class:`KernelState` while the flags and the
+        state arrays are unchanged), so a caller that keeps an output or a diagnostic
+        across updates copies it. ``par`` and ``kv`` are updated in place for ``dt``
+        and the heading. A :meth:`step` in between rebinds the diagnostics to its own
+        fresh buffers; the next call binds them back.
         """
         if self._kernel is None:
             return None
         par, flags = self._kernel_args(dt)
-        thrust, status, out = self._kernel_outputs()
-        return KernelState(self._kernel, par, flags, self._kv, self.integrator, self.prefilter,
-                           self.rotor_estimate, thrust, status, out)
+        ks = self._kstate
+        if (ks is None or ks.flags != flags or ks.integrator is not self.integrator
+                or ks.prefilter is not self.prefilter or ks.rotor_estimate is not self.rotor_estimate):
+            thrust, status, out, rotation = self._kstate_buffers
+            ks = KernelState(self._kernel, par, flags, self._kv, self.integrator, self.prefilter,
+                             self.rotor_estimate, thrust, status, out, rotation)
+            self._kstate = ks
+        if not self._kstate_bound:
+            (self.vel_cmd_limited, self.speed_limited, self.tilt_limited, self.thrust_limited,
+             self._f, self._collective, self._torque) = self._kstate_views
+            self._kstate_bound = True
+        return ks
 
     def _kernel_outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Fresh output buffers of one or more kernel updates, bound to the diagnostics.
+        """Fresh output buffers of one :meth:`step` update, bound to the diagnostics.
 
         Returns
         -------
@@ -353,6 +380,7 @@ class CascadeController:
         thrust = np.empty((m, 4))
         status = np.empty((4, m), dtype=bool)
         out = np.empty((m, 10))
+        self._kstate_bound = False
         self.vel_cmd_limited = out[:, 7:]
         self.speed_limited = status[0]
         self.tilt_limited = status[1]

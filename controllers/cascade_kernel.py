@@ -16,6 +16,28 @@ the first process compiles (seconds), later ones load it.
 
 Layout of the constant vector ``par`` (float64), see :func:`pack_params`: scalars at
 the ``P_*`` offsets below, per-axis gains as runs of 3 and mixer columns as runs of 4.
+
+How :func:`control_core` is made fast without changing a bit of its results:
+
+* the constants are read from ``par`` once per call and every per-vehicle quantity is a
+  scalar (no scratch arrays, no views), so the compiler keeps them in registers;
+* a limit that is certainly inactive is not evaluated: the speed and tilt limits are
+  tested on squared norms first (``hypot`` is called only near or beyond the limit),
+  the attitude shaping on the squared error, the mixer's saturation scales by products
+  instead of quotients. The margin (``_INSIDE``, ``_OUTSIDE``: 1e-9 relative) is far
+  above the rounding of either test, and where the shortcut is taken the exact
+  evaluation's result is exactly 1 (no scaling), which the shortcut uses; elsewhere
+  the law is evaluated as written. The floating-point operations that do run are the
+  same, in the same order, as in the plain loop form (tests/test_cascade_kernel.py
+  holds the kernel bit-identical to that form, kept there, for every flag combination);
+* ``error_model="numpy"``: a division by zero gives inf or NaN as numpy does instead of
+  raising, which removes the exception paths (and with them the reference counting of
+  every array argument) from the compiled code. No divisor of the law is zero for a
+  valid state (the thrust is bounded below, the quaternion non-zero).
+
+numba's on-disk cache does not follow calls into another module: the compiled callers
+in ``ptf_mujoco.plant_kernel`` keep the code of this module they were compiled with
+until their own file changes or the cache folder (:mod:`.jit_cache`) is cleared.
 """
 
 from __future__ import annotations
@@ -32,7 +54,7 @@ __all__ = [
     "pack_params",
     "cascade_step",
     "control_core",
-    "rotation_into",
+    "rotation_of",
     "F_POSITION",
     "F_VEL_REF",
     "F_ACC_FF",
@@ -180,36 +202,119 @@ def _fmax(a: float, b: float) -> float:
     return b
 
 
+#: Relative margin of the squared tests that skip a limit's exact evaluation: a limit
+#: ``sqrt(a^2 + b^2) > L`` is certainly inactive when ``a^2 + b^2 < _INSIDE L^2`` in
+#: floating point (the rounding of the squares, sums, ``hypot`` and ``sqrt`` is below
+#: 1e-15 relative), and then its scale is exactly 1 (``L / max(h, L)`` with ``h < L``).
+#: Outside that, the law evaluates the limit exactly as written.
+_INSIDE = 1.0 - 1e-9
+#: The same margin for the mixer's quotients (see :func:`_mix_clear`).
+_OUTSIDE = 1.0 + 1e-9
+
+
 @njit(cache=True, inline="always")
-def rotation_into(qpos, i, qq, r):  # pragma: no cover - compiled
-    """R(q) of row ``i`` of ``qpos`` into ``r`` (3, 3), using the scratch ``qq`` (4, 4).
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of a float as ``minimum(maximum(x, lo), hi)`` (NaN propagates)."""
+    return _fmin(_fmax(x, lo), hi)
 
-    Every entry is a quadratic form in q (``R00 = w^2 + x^2 - y^2 - z^2``,
-    ``R01 = 2 (x y - w z)``, ...), divided by |q|^2 (any non-zero norm).
+
+@njit(cache=True, inline="always")
+def rotation_of(qpos, i):  # pragma: no cover - compiled
+    """R(q) of row ``i`` of ``qpos`` (free-joint layout), as nine floats, row-major.
+
+    Every entry is a quadratic form in ``q = (w, x, y, z)`` (``R00 = w^2 + x^2 - y^2 -
+    z^2``, ``R01 = 2 (x y - w z)``, ...), summed term by term in the order of the full
+    table ``q_a q_c`` (both ``q_a q_c`` and ``q_c q_a`` appear; the products are equal,
+    so each is formed once) and divided by |q|^2 (any non-zero norm).
     """
-    for a in range(4):
-        for c in range(4):
-            qq[a, c] = qpos[i, 3 + a] * qpos[i, 3 + c]
-    n2 = qq[0, 0] + qq[1, 1] + qq[2, 2] + qq[3, 3]
-    r[0, 0] = (qq[0, 0] + qq[1, 1] - qq[2, 2] - qq[3, 3]) / n2
-    r[1, 1] = (qq[0, 0] - qq[1, 1] + qq[2, 2] - qq[3, 3]) / n2
-    r[2, 2] = (qq[0, 0] - qq[1, 1] - qq[2, 2] + qq[3, 3]) / n2
-    r[0, 1] = (-qq[0, 3] + qq[1, 2] + qq[2, 1] - qq[3, 0]) / n2
-    r[1, 0] = (qq[0, 3] + qq[1, 2] + qq[2, 1] + qq[3, 0]) / n2
-    r[0, 2] = (qq[0, 2] + qq[1, 3] + qq[2, 0] + qq[3, 1]) / n2
-    r[2, 0] = (-qq[0, 2] + qq[1, 3] - qq[2, 0] + qq[3, 1]) / n2
-    r[1, 2] = (-qq[0, 1] - qq[1, 0] + qq[2, 3] + qq[3, 2]) / n2
-    r[2, 1] = (qq[0, 1] + qq[1, 0] + qq[2, 3] + qq[3, 2]) / n2
+    w = qpos[i, 3]
+    x = qpos[i, 4]
+    y = qpos[i, 5]
+    z = qpos[i, 6]
+    ww = w * w
+    xx = x * x
+    yy = y * y
+    zz = z * z
+    wx = w * x
+    wy = w * y
+    wz = w * z
+    xy = x * y
+    xz = x * z
+    yz = y * z
+    n2 = ww + xx + yy + zz
+    r00 = (ww + xx - yy - zz) / n2
+    r11 = (ww - xx + yy - zz) / n2
+    r22 = (ww - xx - yy + zz) / n2
+    r01 = (-wz + xy + xy - wz) / n2
+    r10 = (wz + xy + xy + wz) / n2
+    r02 = (wy + xz + wy + xz) / n2
+    r20 = (-wy + xz - wy + xz) / n2
+    r12 = (-wx - wx + yz + yz) / n2
+    r21 = (wx + wx + yz + yz) / n2
+    return r00, r01, r02, r10, r11, r12, r20, r21, r22
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _velocity_axis(y, alpha, vc, b, ob, v, kp, z, ff, has_ff):  # pragma: no cover - compiled
+    """Prefilter and PI of one axis: new prefilter state, velocity error, acceleration.
+
+    ``y`` prefilter state, ``vc`` command, ``v`` velocity [m/s]; ``z`` integrator and
+    ``ff`` feed-forward (added with ``has_ff``) [m/s^2].
+    """
+    y += alpha * (vc - y)
+    err = b * vc + ob * y - v
+    ac = kp * err + z
+    if has_ff:
+        ac += ff
+    return y, err, ac
+
+
+@njit(cache=True, inline="always")
+def _mix_limit(lim, base, d, lo, hi):  # pragma: no cover - compiled
+    """The smallest scale of ``d`` that keeps ``base + s d`` within ``[lo, hi]``, so far."""
+    if d != 0.0:
+        bound = hi if d > 0.0 else lo
+        return _fmin(lim, (bound - base) / d)
+    return lim
+
+
+@njit(cache=True, inline="always")
+def _mix_clear(base, d, lo, hi):  # pragma: no cover - compiled
+    """True when the full step ``base + d`` certainly stays inside ``[lo, hi]`` (no division).
+
+    Then :func:`_mix_limit`'s quotient ``(bound - base) / d`` exceeds 1 by more than
+    its rounding (the margin ``_OUTSIDE - 1`` is far above 2^-52), so the limit is
+    exactly 1; NaN or infinite steps answer False.
+    """
+    if d > 0.0:
+        return hi - base > d * _OUTSIDE
+    if d < 0.0:
+        return lo - base < d * _OUTSIDE
+    return d == 0.0
+
+
+@njit(cache=True, inline="always")
+def _integrate(z, err, acc, limited, ki, dt, z_lo, z_hi):  # pragma: no cover - compiled
+    """Conditional integration of one axis: frozen while limited and pushing further in."""
+    frz = limited and (err * acc > 0.0)
+    z = z + (0.0 if frz else ki * err * dt)
+    return _clip(z, z_lo, z_hi)
+
+
+@njit(cache=True, error_model="numpy")
 def control_core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, integ, pref, rotor_est,
-          thrust, status, out):  # pragma: no cover - compiled
+                 thrust, status, out, rot):  # pragma: no cover - compiled
     """The law for every vehicle, state in free-joint layout.
 
     ``qpos`` (M, 7) rows ``p, q``; ``qvel`` (M, 6) rows ``v, omega``; ``cmd`` the velocity
-    command (velocity mode) or the position reference (position mode); the other
-    arguments as :func:`cascade_step`.
+    command (velocity mode) or the position reference (position mode); ``rot`` (M, 9)
+    out: each vehicle's rotation matrix R(q) (:func:`rotation_of`, row-major), for a
+    caller that needs it too (the plant's drag); the other arguments as
+    :func:`cascade_step`.
+
+    The constants are read from ``par`` once per call and each vehicle's quantities
+    are scalars (no scratch arrays); every floating-point operation is the one of the
+    law as written in array form (same operands, same order).
     """
     m = qvel.shape[0]
     position = (flags & F_POSITION) != 0
@@ -230,167 +335,235 @@ def control_core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, inte
     lo = par[P_F_LO]
     hi = par[P_F_HI]
     motor_alpha = par[P_MOTOR_ALPHA]
-    # scratch of one vehicle: one allocation, views into it
-    wk = np.empty(73)
-    err = wk[0:3]
-    acc = wk[3:6]
-    f = wk[6:9]
-    zd = wk[9:12]
-    yd = wk[12:15]
-    xd = wk[15:18]
-    er = wk[18:21]
-    tq = wk[21:24]
-    jo = wk[24:27]
-    base = wk[27:31]
-    d_rp = wk[31:35]
-    d_y = wk[35:39]
-    r = wk[39:48].reshape((3, 3))
-    e = wk[48:57].reshape((3, 3))
-    qq = wk[57:73].reshape((4, 4))
+    kpp0, kpp1, kpp2 = par[P_KP_POS], par[P_KP_POS + 1], par[P_KP_POS + 2]
+    al0, al1, al2 = par[P_PREFILTER_ALPHA], par[P_PREFILTER_ALPHA + 1], par[P_PREFILTER_ALPHA + 2]
+    kpv0, kpv1, kpv2 = par[P_KP_VEL], par[P_KP_VEL + 1], par[P_KP_VEL + 2]
+    kiv0, kiv1, kiv2 = par[P_KI_VEL], par[P_KI_VEL + 1], par[P_KI_VEL + 2]
+    kpa0, kpa1, kpa2 = par[P_KP_ATT], par[P_KP_ATT + 1], par[P_KP_ATT + 2]
+    kda0, kda1, kda2 = par[P_KD_ATT], par[P_KD_ATT + 1], par[P_KD_ATT + 2]
+    kaa0, kaa1, kaa2 = par[P_KA_ATT], par[P_KA_ATT + 1], par[P_KA_ATT + 2]
+    j0, j1, j2 = par[P_INERTIA], par[P_INERTIA + 1], par[P_INERTIA + 2]
+    zlo0, zlo1, zlo2 = par[P_Z_LO], par[P_Z_LO + 1], par[P_Z_LO + 2]
+    zhi0, zhi1, zhi2 = par[P_Z_HI], par[P_Z_HI + 1], par[P_Z_HI + 2]
+    ct0, ct1, ct2, ct3 = par[P_MIX_CT], par[P_MIX_CT + 1], par[P_MIX_CT + 2], par[P_MIX_CT + 3]
+    cx0, cx1, cx2, cx3 = par[P_MIX_CX], par[P_MIX_CX + 1], par[P_MIX_CX + 2], par[P_MIX_CX + 3]
+    cy0, cy1, cy2, cy3 = par[P_MIX_CY], par[P_MIX_CY + 1], par[P_MIX_CY + 2], par[P_MIX_CY + 3]
+    cz0, cz1, cz2, cz3 = par[P_MIX_CZ], par[P_MIX_CZ + 1], par[P_MIX_CZ + 2], par[P_MIX_CZ + 3]
+    o = P_ALLOC_ROT
+    ax0, ax1, ax2, ax3 = par[o], par[o + 1], par[o + 2], par[o + 3]
+    ay0, ay1, ay2, ay3 = par[o + 4], par[o + 5], par[o + 6], par[o + 7]
+    az0, az1, az2, az3 = par[o + 8], par[o + 9], par[o + 10], par[o + 11]
+    # squared thresholds below which a limit is certainly inactive (see _INSIDE)
+    smax2 = _INSIDE * (smax * smax)
+    shape_free = -np.inf
+    if brake_gain > 1e-5:  # the shaping's floor 1e-12 on |e| acts below the threshold
+        bg2 = brake_gain * brake_gain
+        shape_free = _INSIDE * (bg2 * bg2)
     for i in range(m):
         # --- command and speed limit ------------------------------------------------
-        vc = out[i, 7:10]
         if position:
-            for a in range(3):
-                c = par[P_KP_POS + a] * (cmd[i, a] - qpos[i, a])
-                if has_vref:
-                    c += vel_ref[i, a]
-                vc[a] = c
+            vc0 = kpp0 * (cmd[i, 0] - qpos[i, 0])
+            vc1 = kpp1 * (cmd[i, 1] - qpos[i, 1])
+            vz = kpp2 * (cmd[i, 2] - qpos[i, 2])
+            if has_vref:
+                vc0 += vel_ref[i, 0]
+                vc1 += vel_ref[i, 1]
+                vz += vel_ref[i, 2]
         else:
-            for a in range(3):
-                vc[a] = cmd[i, a]
-        h = np.hypot(vc[0], vc[1])
-        over_h = h > smax
-        sc = smax / _fmax(h, smax)
-        vc[0] *= sc
-        vc[1] *= sc
-        vz = vc[2]
-        vzc = _fmin(_fmax(vz, -vsmax), vsmax)
-        speed_limited = over_h or (vzc != vz)
-        vc[2] = vzc
+            vc0 = cmd[i, 0]
+            vc1 = cmd[i, 1]
+            vz = cmd[i, 2]
+        # below the limit with room to spare (compared squared, see _INSIDE), the scale
+        # is 1 exactly and hypot's value is not needed
+        over_h = False
+        if not vc0 * vc0 + vc1 * vc1 < smax2:
+            h = np.hypot(vc0, vc1)
+            over_h = h > smax
+            sc = smax / _fmax(h, smax)
+            vc0 *= sc
+            vc1 *= sc
+        vc2 = _clip(vz, -vsmax, vsmax)
+        speed_limited = over_h or (vc2 != vz)
+        out[i, 7] = vc0
+        out[i, 8] = vc1
+        out[i, 9] = vc2
 
         # --- prefilter and velocity loop ----------------------------------------------
-        for a in range(3):
-            y = pref[i, a]
-            y += par[P_PREFILTER_ALPHA + a] * (vc[a] - y)
-            pref[i, a] = y
-            err[a] = kv[0, i] * vc[a] + kv[1, i] * y - qvel[i, a]
-            ac = par[P_KP_VEL + a] * err[a] + integ[i, a]
-            if has_ff:
-                ac += acc_ff[i, a]
-            acc[a] = ac
+        b = kv[0, i]
+        ob = kv[1, i]
+        z0 = integ[i, 0]
+        z1 = integ[i, 1]
+        z2 = integ[i, 2]
+        ff0 = ff1 = ff2 = 0.0
+        if has_ff:
+            ff0 = acc_ff[i, 0]
+            ff1 = acc_ff[i, 1]
+            ff2 = acc_ff[i, 2]
+        y0, err0, acc0 = _velocity_axis(pref[i, 0], al0, vc0, b, ob, qvel[i, 0], kpv0, z0, ff0, has_ff)
+        y1, err1, acc1 = _velocity_axis(pref[i, 1], al1, vc1, b, ob, qvel[i, 1], kpv1, z1, ff1, has_ff)
+        y2, err2, acc2 = _velocity_axis(pref[i, 2], al2, vc2, b, ob, qvel[i, 2], kpv2, z2, ff2, has_ff)
+        pref[i, 0] = y0
+        pref[i, 1] = y1
+        pref[i, 2] = y2
 
         # --- thrust vector, vertical bound and tilt limit -------------------------------
-        for a in range(3):
-            f[a] = mass * acc[a]
-        fz = f[2] + mg
-        fz_lim = _fmin(_fmax(fz, fz_lo), fz_hi)
-        vert_limited = fz_lim != fz
-        f[2] = fz_lim
-        fh = np.hypot(f[0], f[1])
-        fh_max = fz_lim * tan_tilt
-        tilt_hit = fh > fh_max
-        sc = fh_max / _fmax(fh, fh_max)
-        f[0] *= sc
-        f[1] *= sc
-        for a in range(3):
-            out[i, a] = f[a]
+        f0 = mass * acc0
+        f1 = mass * acc1
+        fz = mass * acc2 + mg
+        f2 = _clip(fz, fz_lo, fz_hi)
+        vert_limited = f2 != fz
+        fh_max = f2 * tan_tilt
+        tilt_hit = False
+        if not f0 * f0 + f1 * f1 < _INSIDE * (fh_max * fh_max):
+            fh = np.hypot(f0, f1)
+            tilt_hit = fh > fh_max
+            sc = fh_max / _fmax(fh, fh_max)
+            f0 *= sc
+            f1 *= sc
+        out[i, 0] = f0
+        out[i, 1] = f1
+        out[i, 2] = f2
 
         # --- desired attitude ---------------------------------------------------------
-        nf = np.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-        for a in range(3):
-            zd[a] = f[a] / nf
+        nf = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        zd0 = f0 / nf
+        zd1 = f1 / nf
+        zd2 = f2 / nf
         if heading_zero:
-            yd[0] = 0.0
-            yd[1] = zd[2]
-            yd[2] = -zd[1]
+            yd0 = 0.0
+            yd1 = zd2
+            yd2 = -zd1
         else:
             # zd x heading, heading (c, s, 0): its permutations (s, 0, c) and (0, c, s)
             hc = kv[2, i]
             hs = kv[3, i]
-            yd[0] = zd[1] * 0.0 - zd[2] * hs
-            yd[1] = zd[2] * hc - zd[0] * 0.0
-            yd[2] = zd[0] * hs - zd[1] * hc
-        ny = np.sqrt(yd[0] * yd[0] + yd[1] * yd[1] + yd[2] * yd[2])
-        for a in range(3):
-            yd[a] /= ny
-        xd[0] = yd[1] * zd[2] - yd[2] * zd[1]
-        xd[1] = yd[2] * zd[0] - yd[0] * zd[2]
-        xd[2] = yd[0] * zd[1] - yd[1] * zd[0]
+            yd0 = zd1 * 0.0 - zd2 * hs
+            yd1 = zd2 * hc - zd0 * 0.0
+            yd2 = zd0 * hs - zd1 * hc
+        ny = np.sqrt(yd0 * yd0 + yd1 * yd1 + yd2 * yd2)
+        yd0 /= ny
+        yd1 /= ny
+        yd2 /= ny
+        xd0 = yd1 * zd2 - yd2 * zd1
+        xd1 = yd2 * zd0 - yd0 * zd2
+        xd2 = yd0 * zd1 - yd1 * zd0
 
         # --- attitude loop --------------------------------------------------------------
-        rotation_into(qpos, i, qq, r)
-        collective = f[0] * r[0, 2] + f[1] * r[1, 2] + f[2] * r[2, 2]
-        for c in range(3):
-            e[0, c] = xd[0] * r[0, c] + xd[1] * r[1, c] + xd[2] * r[2, c]
-            e[1, c] = yd[0] * r[0, c] + yd[1] * r[1, c] + yd[2] * r[2, c]
-            e[2, c] = zd[0] * r[0, c] + zd[1] * r[1, c] + zd[2] * r[2, c]
-        er[0] = 0.5 * (e[2, 1] - e[1, 2])
-        er[1] = 0.5 * (e[0, 2] - e[2, 0])
-        er[2] = 0.5 * (e[1, 0] - e[0, 1])
-        e_tilt = np.sqrt(er[0] ** 2 + er[1] ** 2)
-        shape = _fmin(1.0, brake_gain / np.sqrt(_fmax(e_tilt, 1e-12)))
-        for a in range(3):
-            p = par[P_KP_ATT + a] * er[a]
-            if a < 2:
-                p *= shape
-            jo[a] = par[P_INERTIA + a] * qvel[i, 3 + a]
-            tq[a] = -p - par[P_KD_ATT + a] * qvel[i, 3 + a]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_of(qpos, i)
+        rot[i, 0] = r00
+        rot[i, 1] = r01
+        rot[i, 2] = r02
+        rot[i, 3] = r10
+        rot[i, 4] = r11
+        rot[i, 5] = r12
+        rot[i, 6] = r20
+        rot[i, 7] = r21
+        rot[i, 8] = r22
+        collective = f0 * r02 + f1 * r12 + f2 * r22
+        # the entries of E = R_d^T R that the rotation error needs
+        e01 = xd0 * r01 + xd1 * r11 + xd2 * r21
+        e02 = xd0 * r02 + xd1 * r12 + xd2 * r22
+        e10 = yd0 * r00 + yd1 * r10 + yd2 * r20
+        e12 = yd0 * r02 + yd1 * r12 + yd2 * r22
+        e20 = zd0 * r00 + zd1 * r10 + zd2 * r20
+        e21 = zd0 * r01 + zd1 * r11 + zd2 * r21
+        er0 = 0.5 * (e21 - e12)
+        er1 = 0.5 * (e02 - e20)
+        er2 = 0.5 * (e10 - e01)
+        s_tilt = er0 * er0 + er1 * er1
+        shape = 1.0
+        if not s_tilt < shape_free:
+            e_tilt = np.sqrt(s_tilt)
+            shape = _fmin(1.0, brake_gain / np.sqrt(_fmax(e_tilt, 1e-12)))
         o0 = qvel[i, 3]
         o1 = qvel[i, 4]
         o2 = qvel[i, 5]
-        tq[0] += o1 * jo[2] - o2 * jo[1]
-        tq[1] += o2 * jo[0] - o0 * jo[2]
-        tq[2] += o0 * jo[1] - o1 * jo[0]
+        p0 = kpa0 * er0
+        p0 *= shape
+        p1 = kpa1 * er1
+        p1 *= shape
+        p2 = kpa2 * er2
+        jo0 = j0 * o0
+        jo1 = j1 * o1
+        jo2 = j2 * o2
+        tq0 = -p0 - kda0 * o0
+        tq1 = -p1 - kda1 * o1
+        tq2 = -p2 - kda2 * o2
+        tq0 += o1 * jo2 - o2 * jo1
+        tq1 += o2 * jo0 - o0 * jo2
+        tq2 += o0 * jo1 - o1 * jo0
+        e0 = e1 = e2 = e3 = 0.0
         if lag:
-            for a in range(3):
-                o = P_ALLOC_ROT + 4 * a
-                s = est[i, 0] * par[o] + est[i, 1] * par[o + 1] + est[i, 2] * par[o + 2] \
-                    + est[i, 3] * par[o + 3]
-                tq[a] -= par[P_KA_ATT + a] * s
+            e0 = est[i, 0]
+            e1 = est[i, 1]
+            e2 = est[i, 2]
+            e3 = est[i, 3]
+            tq0 -= kaa0 * (e0 * ax0 + e1 * ax1 + e2 * ax2 + e3 * ax3)
+            tq1 -= kaa1 * (e0 * ay0 + e1 * ay1 + e2 * ay2 + e3 * ay3)
+            tq2 -= kaa2 * (e0 * az0 + e1 * az1 + e2 * az2 + e3 * az3)
         out[i, 3] = collective
-        for a in range(3):
-            out[i, 4 + a] = tq[a]
+        out[i, 4] = tq0
+        out[i, 5] = tq1
+        out[i, 6] = tq2
 
         # --- mixer ----------------------------------------------------------------------
-        coll = _fmin(_fmax(collective, t_lo), t_hi)
-        lim_rp = np.inf
-        for k in range(4):
-            base[k] = coll * par[P_MIX_CT + k]
-            d_rp[k] = tq[0] * par[P_MIX_CX + k] + tq[1] * par[P_MIX_CY + k]
-            d_y[k] = tq[2] * par[P_MIX_CZ + k]
-            dk = d_rp[k]
-            if dk != 0.0:
-                bound = hi if dk > 0.0 else lo
-                q = (bound - base[k]) / dk
-                lim_rp = _fmin(lim_rp, q)
-        s_rp = _fmin(_fmax(lim_rp, 0.0), 1.0)
-        lim_y = np.inf
-        for k in range(4):
-            base[k] = base[k] + s_rp * d_rp[k]
-            dk = d_y[k]
-            if dk != 0.0:
-                bound = hi if dk > 0.0 else lo
-                q = (bound - base[k]) / dk
-                lim_y = _fmin(lim_y, q)
-        s_y = _fmin(_fmax(lim_y, 0.0), 1.0)
-        for k in range(4):
-            t = _fmin(_fmax(base[k] + s_y * d_y[k], lo), hi)
-            thrust[i, k] = t
-            # --- rotor-lag estimate (state at the next update) ---------------------------
-            if lag:
-                ek = est[i, k]
-                rotor_est[i, k] = ek + motor_alpha * (t - ek)
+        coll = _clip(collective, t_lo, t_hi)
+        base0 = coll * ct0
+        base1 = coll * ct1
+        base2 = coll * ct2
+        base3 = coll * ct3
+        d0 = tq0 * cx0 + tq1 * cy0
+        d1 = tq0 * cx1 + tq1 * cy1
+        d2 = tq0 * cx2 + tq1 * cy2
+        d3 = tq0 * cx3 + tq1 * cy3
+        s_rp = 1.0
+        if not (_mix_clear(base0, d0, lo, hi) and _mix_clear(base1, d1, lo, hi)
+                and _mix_clear(base2, d2, lo, hi) and _mix_clear(base3, d3, lo, hi)):
+            lim = _mix_limit(np.inf, base0, d0, lo, hi)
+            lim = _mix_limit(lim, base1, d1, lo, hi)
+            lim = _mix_limit(lim, base2, d2, lo, hi)
+            lim = _mix_limit(lim, base3, d3, lo, hi)
+            s_rp = _clip(lim, 0.0, 1.0)
+        base0 = base0 + s_rp * d0
+        base1 = base1 + s_rp * d1
+        base2 = base2 + s_rp * d2
+        base3 = base3 + s_rp * d3
+        dy0 = tq2 * cz0
+        dy1 = tq2 * cz1
+        dy2 = tq2 * cz2
+        dy3 = tq2 * cz3
+        s_y = 1.0
+        if not (_mix_clear(base0, dy0, lo, hi) and _mix_clear(base1, dy1, lo, hi)
+                and _mix_clear(base2, dy2, lo, hi) and _mix_clear(base3, dy3, lo, hi)):
+            lim = _mix_limit(np.inf, base0, dy0, lo, hi)
+            lim = _mix_limit(lim, base1, dy1, lo, hi)
+            lim = _mix_limit(lim, base2, dy2, lo, hi)
+            lim = _mix_limit(lim, base3, dy3, lo, hi)
+            s_y = _clip(lim, 0.0, 1.0)
+        t0 = _clip(base0 + s_y * dy0, lo, hi)
+        t1 = _clip(base1 + s_y * dy1, lo, hi)
+        t2 = _clip(base2 + s_y * dy2, lo, hi)
+        t3 = _clip(base3 + s_y * dy3, lo, hi)
+        thrust[i, 0] = t0
+        thrust[i, 1] = t1
+        thrust[i, 2] = t2
+        thrust[i, 3] = t3
+        # --- rotor-lag estimate (state at the next update) ---------------------------
+        if lag:
+            rotor_est[i, 0] = e0 + motor_alpha * (t0 - e0)
+            rotor_est[i, 1] = e1 + motor_alpha * (t1 - e1)
+            rotor_est[i, 2] = e2 + motor_alpha * (t2 - e2)
+            rotor_est[i, 3] = e3 + motor_alpha * (t3 - e3)
         c_clip = coll != collective
         rp_scaled = s_rp < 1.0
         mix_limited = c_clip or rp_scaled or (s_y < 1.0)
 
         # --- anti-windup: conditional integration --------------------------------------
-        for a in range(3):
-            limited = (tilt_hit or rp_scaled) if a < 2 else (vert_limited or c_clip)
-            frz = limited and (err[a] * acc[a] > 0.0)
-            z = integ[i, a] + (0.0 if frz else par[P_KI_VEL + a] * err[a] * dt)
-            integ[i, a] = _fmin(_fmax(z, par[P_Z_LO + a]), par[P_Z_HI + a])
+        lim_xy = tilt_hit or rp_scaled
+        lim_z = vert_limited or c_clip
+        integ[i, 0] = _integrate(z0, err0, acc0, lim_xy, kiv0, dt, zlo0, zhi0)
+        integ[i, 1] = _integrate(z1, err1, acc1, lim_xy, kiv1, dt, zlo1, zhi1)
+        integ[i, 2] = _integrate(z2, err2, acc2, lim_z, kiv2, dt, zlo2, zhi2)
 
         tilt_limited = tilt_hit or vert_limited
         status[0, i] = speed_limited
@@ -399,7 +572,7 @@ def control_core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, inte
         status[3, i] = speed_limited or tilt_limited or mix_limited
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cascade_step(par, kv, pos, vel, quat, omega, cmd, vel_ref, acc_ff, est, flags, dt, integ,
                  pref, rotor_est, thrust, status, out):  # pragma: no cover - compiled
     """One update of the cascaded inner loop for ``M`` vehicles, in place.
@@ -441,6 +614,7 @@ def cascade_step(par, kv, pos, vel, quat, omega, cmd, vel_ref, acc_ff, est, flag
     m = vel.shape[0]
     qpos = np.empty((m, 7))
     qvel = np.empty((m, 6))
+    rot = np.empty((m, 9))
     position = (flags & F_POSITION) != 0
     for i in range(m):
         for a in range(3):
@@ -450,4 +624,4 @@ def cascade_step(par, kv, pos, vel, quat, omega, cmd, vel_ref, acc_ff, est, flag
         for a in range(4):
             qpos[i, 3 + a] = quat[i, a]
     control_core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, integ, pref, rotor_est,
-          thrust, status, out)
+                 thrust, status, out, rot)

@@ -402,15 +402,21 @@ class MujocoPlant:
         else:
             aff[1:] = acc_ff
         inner_dt, n_physics, dt = self.inner_dt, self.n_physics, self.scenario.dt
-        ks = ctrl.kernel_state(inner_dt)
+        ks = ctrl.kernel_state(inner_dt)  # the controller's own buffers, the same every period
         par, flags = ks.par, ks.flags | ks.kernel.F_ACC_FF
-        thrust, status, out = ks.thrust, ks.status, ks.out
+        thrust, status, out, rot = ks.thrust, ks.status, ks.out, ks.rotation
         kv, integ, pref, est = ks.kv, ks.integrator, ks.prefilter, ks.rotor_estimate
         qpos, qvel = self._qpos_view, self._qvel_view
         ctrl_view, loss, cmdff = self._ctrl_view, self._loss_row, self._cmdff
         wind, air, drag = self.wind, self._air, self._drag_coeffs
         xfrc = self._xfrc_view
-        sat_count = np.zeros(self.index.n_vehicles)
+        # saturation counts of this interval: one buffer, read within the interval only
+        # (_count_interval)
+        sat_count = getattr(self, "_sat_count", None)
+        if sat_count is None:
+            sat_count = self._sat_count = np.zeros(self.index.n_vehicles)
+        else:
+            sat_count[:] = 0.0
         if wind is None and self.fused_period:
             period = self._period_kernel()
             if period is not None:
@@ -424,7 +430,7 @@ class MujocoPlant:
             if wind is not None:
                 air[...] = wind.velocity(self.t, qpos[:, :3])
             inner(par, kv, qpos, qvel, cmdff, self._ref, k, flags, inner_dt, integ, pref, est, thrust,
-                  status, out, sat_count, ctrl_view, loss, self.t, xfrc, self._ref_force_rows, air, drag)
+                  status, out, rot, sat_count, ctrl_view, loss, self.t, xfrc, self._ref_force_rows, air, drag)
             mujoco.mj_step(m, d, nstep=n_physics)
             self._k_inner += 1
             self.k_physics += n_physics
@@ -474,7 +480,7 @@ class MujocoPlant:
         kern = period  # ptf_mujoco.plant_kernel
         inner_dt, n_physics, dt = self.inner_dt, self.n_physics, self.scenario.dt
         par, kv, integ, pref, est = ks.par, ks.kv, ks.integrator, ks.prefilter, ks.rotor_estimate
-        thrust, status, out = ks.thrust, ks.status, ks.out
+        thrust, status, out, rot = ks.thrust, ks.status, ks.out, ks.rotation
         qpos, qvel, cmdff, ctrl_view, xfrc = self._qpos_view, self._qvel_view, self._cmdff, self._ctrl_view, self._xfrc_view
         loss, air, drag, mj = self._loss_row, self._air, self._drag_coeffs, self._mj_args
         n = self.n_inner
@@ -483,8 +489,8 @@ class MujocoPlant:
         if room < n:  # the table of the plan ends within this interval: the rest on the next one
             if room > 0:
                 kern.plant_steps(par, kv, qpos, qvel, cmdff, self._ref, k, room, flags, inner_dt, integ, pref,
-                                 est, thrust, status, out, sat_count, ctrl_view, loss, xfrc, self._ref_force_rows,
-                                 air, drag, mj, n_physics, self.k_physics, dt)
+                                 est, thrust, status, out, rot, sat_count, ctrl_view, loss, xfrc,
+                                 self._ref_force_rows, air, drag, mj, n_physics, self.k_physics, dt)
                 self._k_inner += room
                 self.k_physics += room * n_physics
                 n -= room
@@ -492,8 +498,8 @@ class MujocoPlant:
             k = 0
         state = np.empty((2, self.index.n_vehicles, 3))
         code = kern.plant_period(par, kv, qpos, qvel, cmdff, self._ref, k, n, flags, inner_dt, integ, pref, est,
-                                 thrust, status, out, sat_count, ctrl_view, loss, xfrc, self._ref_force_rows, air,
-                                 drag, mj, n_physics, self.k_physics, dt, *self._end_args(state))
+                                 thrust, status, out, rot, sat_count, ctrl_view, loss, xfrc, self._ref_force_rows,
+                                 air, drag, mj, n_physics, self.k_physics, dt, *self._end_args(state))
         self._k_inner += n
         self.k_physics += n * n_physics
         self.t = self.k_physics * dt

@@ -3,7 +3,8 @@
 The controller's maths lives in :mod:`ptf_controllers.cascade_kernel`; this module is
 the plant's side of the compiled inner loop: it reads MuJoCo's ``qpos``/``qvel`` views,
 runs the controller core on them, applies a rotor-loss fault, and writes ``ctrl`` and
-``xfrc_applied`` (drag and the force disturbance). :class:`ptf_mujoco.mujoco_plant.MujocoPlant`
+``xfrc_applied`` (drag and the force disturbance; the drag takes the body rotations the
+controller core computed for the same state, :func:`drag_forces_rotated`). :class:`ptf_mujoco.mujoco_plant.MujocoPlant`
 uses it with the compiled backend; its numpy path does the same with the controller's
 numpy code (tests/test_cascade_kernel.py compares its drag with :class:`ptf_mujoco.aero.DragModel`).
 
@@ -31,7 +32,7 @@ from numba.extending import intrinsic
 
 # importing the controller kernel points numba's cache at the user folder (jit_cache),
 # before the decorators below run
-from ptf_controllers.cascade_kernel import P_KP_POS, control_core, rotation_into
+from ptf_controllers.cascade_kernel import P_KP_POS, control_core, rotation_of
 
 #: :func:`period_end` status bit: some pairs' bounding spheres are within the margin,
 #: their exact hull distances are wanted (``close`` lists them, ``gap`` holds every
@@ -46,7 +47,24 @@ PERIOD_BOUND = 2
 PERIOD_TRIP = 4
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _drag_row(xfrc, i, r, w0, w1, w2, lin0, lin1, lin2, quad0, quad1, quad2):  # pragma: no cover - compiled
+    """Drag on body ``i`` into ``xfrc[i]`` from its rotation ``r`` (nine floats, row-major)
+    and the air velocity relative to it ``w`` (world frame) [m/s]."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+    v0 = w0 * r00 + w1 * r10 + w2 * r20
+    v1 = w0 * r01 + w1 * r11 + w2 * r21
+    v2 = w0 * r02 + w1 * r12 + w2 * r22
+    speed = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    fb0 = v0 * (lin0 + quad0 * speed)
+    fb1 = v1 * (lin1 + quad1 * speed)
+    fb2 = v2 * (lin2 + quad2 * speed)
+    xfrc[i, 0] = r00 * fb0 + r01 * fb1 + r02 * fb2
+    xfrc[i, 1] = r10 * fb0 + r11 * fb1 + r12 * fb2
+    xfrc[i, 2] = r20 * fb0 + r21 * fb1 + r22 * fb2
+
+
+@njit(cache=True, error_model="numpy")
 def drag_forces(qpos, qvel, air, drag, xfrc):  # pragma: no cover - compiled
     """Aerodynamic drag on every body, written into ``xfrc`` (M, 3) [N, world frame].
 
@@ -65,37 +83,40 @@ def drag_forces(qpos, qvel, air, drag, xfrc):  # pragma: no cover - compiled
     xfrc : (M, 3) ndarray
         Out: the force rows.
     """
-    m = qpos.shape[0]
-    wk = np.empty(31)
-    r = wk[0:9].reshape((3, 3))
-    qq = wk[9:25].reshape((4, 4))
-    v = wk[25:28]
-    fb = wk[28:31]
-    for i in range(m):
-        rotation_into(qpos, i, qq, r)
-        w0 = air[i, 0] - qvel[i, 0]
-        w1 = air[i, 1] - qvel[i, 1]
-        w2 = air[i, 2] - qvel[i, 2]
-        for c in range(3):
-            v[c] = w0 * r[0, c] + w1 * r[1, c] + w2 * r[2, c]
-        speed = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        for c in range(3):
-            fb[c] = v[c] * (drag[0, c] + drag[1, c] * speed)
-        for a in range(3):
-            xfrc[i, a] = r[a, 0] * fb[0] + r[a, 1] * fb[1] + r[a, 2] * fb[2]
+    lin0, lin1, lin2 = drag[0, 0], drag[0, 1], drag[0, 2]
+    quad0, quad1, quad2 = drag[1, 0], drag[1, 1], drag[1, 2]
+    for i in range(qpos.shape[0]):
+        _drag_row(xfrc, i, rotation_of(qpos, i), air[i, 0] - qvel[i, 0], air[i, 1] - qvel[i, 1],
+                  air[i, 2] - qvel[i, 2], lin0, lin1, lin2, quad0, quad1, quad2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def drag_forces_rotated(rot, qvel, air, drag, xfrc):  # pragma: no cover - compiled
+    """:func:`drag_forces` with the body rotations given, ``rot`` (M, 9) row-major.
+
+    With the rotations that :func:`ptf_controllers.cascade_kernel.control_core` wrote
+    for the same ``qpos`` the forces are those of :func:`drag_forces`, bit for bit
+    (the same operations on the same rotation entries).
+    """
+    lin0, lin1, lin2 = drag[0, 0], drag[0, 1], drag[0, 2]
+    quad0, quad1, quad2 = drag[1, 0], drag[1, 1], drag[1, 2]
+    for i in range(rot.shape[0]):
+        r = (rot[i, 0], rot[i, 1], rot[i, 2], rot[i, 3], rot[i, 4], rot[i, 5], rot[i, 6], rot[i, 7], rot[i, 8])
+        _drag_row(xfrc, i, r, air[i, 0] - qvel[i, 0], air[i, 1] - qvel[i, 1], air[i, 2] - qvel[i, 2],
+                  lin0, lin1, lin2, quad0, quad1, quad2)
+
+
+@njit(cache=True, error_model="numpy")
 def plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k, flags, dt, integ, pref, rotor_est,
-                     thrust, status, out, sat_count, ctrl, loss, t, xfrc,
+                     thrust, status, out, rot, sat_count, ctrl, loss, t, xfrc,
                      force, air, drag):  # pragma: no cover - compiled
     """One inner-loop step of a swarm whose state and controls are MuJoCo buffer views.
 
     Forms the leader's (row 0) position-mode command ``kp (p_ref - p) + v_ref`` with
     acceleration feed-forward ``a_ref``, runs the law in velocity mode with acceleration
     feed-forward for all rows, applies a partial rotor loss, writes the controls and the
-    applied forces: every body's drag (:func:`drag_forces`) plus, when ``force`` has
-    rows, the followers' force disturbance.
+    applied forces: every body's drag (:func:`drag_forces`, from the rotations the law
+    computed) plus, when ``force`` has rows, the followers' force disturbance.
 
     Parameters
     ----------
@@ -111,6 +132,8 @@ def plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k, flags, dt, integ, pref,
         Row of ``ref`` (and ``force``) of this step.
     rotor_est : (M, 4) ndarray
         Rotor-thrust estimate, read and updated in place (with ``F_LAG``).
+    rot : (M, 9) ndarray
+        Out: the vehicles' rotation matrices (as ``control_core`` writes them).
     sat_count : (M,) ndarray
         Incremented where the update was saturated.
     ctrl : (M, 4) ndarray
@@ -136,7 +159,7 @@ def plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k, flags, dt, integ, pref,
         cmd[0, a] = c
         aff[0, a] = ref[2, k, a]
     control_core(par, kv, qpos, qvel, cmd, aff, aff, rotor_est, flags, dt, integ, pref, rotor_est,
-          thrust, status, out)
+                 thrust, status, out, rot)
     if t >= loss[0]:
         row = int(loss[1])
         col = int(loss[2])
@@ -146,7 +169,7 @@ def plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k, flags, dt, integ, pref,
             ctrl[i, a] = thrust[i, a]
         if status[3, i]:
             sat_count[i] += 1.0
-    drag_forces(qpos, qvel, air, drag, xfrc)
+    drag_forces_rotated(rot, qvel, air, drag, xfrc)
     if force.shape[0] > 0:
         for i in range(1, m):
             for a in range(3):
@@ -213,16 +236,16 @@ def _call_mj_step(typingctx, fn, model, data):  # pragma: no cover - compiled
     return types.void(fn, model, data), codegen
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plant_steps(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, pref, rotor_est,
-                thrust, status, out, sat_count, ctrl, loss, xfrc, force, air, drag,
+                thrust, status, out, rot, sat_count, ctrl, loss, xfrc, force, air, drag,
                 mj, n_physics, k_physics, physics_dt):  # pragma: no cover - compiled
     """``n_steps`` inner steps, each :func:`plant_inner_step` then ``n_physics`` ``mj_step`` calls.
 
     Parameters
     ----------
     par, kv, qpos, qvel, cmdff, ref, flags, dt, integ, pref, rotor_est, thrust, status,
-    out, sat_count, ctrl, loss, xfrc, force, air, drag
+    out, rot, sat_count, ctrl, loss, xfrc, force, air, drag
         As :func:`plant_inner_step` (``air`` is held over the steps).
     k : int
         Row of ``ref`` (and ``force``) of the first step; the steps use rows
@@ -243,7 +266,7 @@ def plant_steps(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, p
     for s in range(n_steps):
         t = (k_physics + s * n_physics) * physics_dt
         plant_inner_step(par, kv, qpos, qvel, cmdff, ref, k + s, flags, dt, integ, pref, rotor_est,
-                         thrust, status, out, sat_count, ctrl, loss, t, xfrc, force, air, drag)
+                         thrust, status, out, rot, sat_count, ctrl, loss, t, xfrc, force, air, drag)
         for _ in range(n_physics):
             _call_mj_step(mj[0], mj[1], mj[2])
 
@@ -374,9 +397,9 @@ def period_end(qpos, qvel, state, pairs, rsum, gap, close, bound, sep_out, warn,
     return code
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plant_period(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, pref, rotor_est,
-                 thrust, status, out, sat_count, ctrl, loss, xfrc, force, air, drag,
+                 thrust, status, out, rot, sat_count, ctrl, loss, xfrc, force, air, drag,
                  mj, n_physics, k_physics, physics_dt,
                  state, pairs, rsum, gap, close, bound, sep_out, warn, fatal, limits):  # pragma: no cover - compiled
     """The rest of a law period in one call: :func:`plant_steps`, then :func:`period_end`.
@@ -384,6 +407,6 @@ def plant_period(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, 
     Arguments as those two functions take them; returns :func:`period_end`'s status.
     """
     plant_steps(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, pref, rotor_est,
-                thrust, status, out, sat_count, ctrl, loss, xfrc, force, air, drag,
+                thrust, status, out, rot, sat_count, ctrl, loss, xfrc, force, air, drag,
                 mj, n_physics, k_physics, physics_dt)
     return period_end(qpos, qvel, state, pairs, rsum, gap, close, bound, sep_out, warn, fatal, limits)
