@@ -249,13 +249,19 @@ def test_plant_inner_step_writes_drag_plus_the_followers_force_disturbance(setup
 # must agree bit for bit (np.array_equal, no tolerance) on every output and state: the
 # rewrite keeps every floating-point operation of the law in the same order.
 
-from ptf_controllers import cascade_kernel as ck  # noqa: E402  (configures numba's cache folder)
-from ptf_controllers.cascade_kernel import (  # noqa: E402
-    F_ACC_FF, F_HEADING_ZERO, F_LAG, F_POSITION, F_VEL_REF, P_ALLOC_ROT, P_BRAKE_GAIN, P_F_HI, P_F_LO, P_FZ_HI,
-    P_FZ_LO, P_INERTIA, P_KA_ATT, P_KD_ATT, P_KI_VEL, P_KP_ATT, P_KP_POS, P_KP_VEL, P_MASS, P_MG, P_MIX_CT,
-    P_MIX_CX, P_MIX_CY, P_MIX_CZ, P_MOTOR_ALPHA, P_PREFILTER_ALPHA, P_SMAX, P_T_HI, P_T_LO, P_TAN_TILT, P_VSMAX,
-    P_Z_HI, P_Z_LO)
-from numba import njit  # noqa: E402
+try:
+    from numba import njit
+
+    from ptf_controllers import cascade_kernel as ck  # (configures numba's cache folder)
+    from ptf_controllers.cascade_kernel import (
+        F_ACC_FF, F_HEADING_ZERO, F_LAG, F_POSITION, F_VEL_REF, P_ALLOC_ROT, P_BRAKE_GAIN, P_F_HI, P_F_LO, P_FZ_HI,
+        P_FZ_LO, P_INERTIA, P_KA_ATT, P_KD_ATT, P_KI_VEL, P_KP_ATT, P_KP_POS, P_KP_VEL, P_MASS, P_MG, P_MIX_CT,
+        P_MIX_CX, P_MIX_CY, P_MIX_CZ, P_MOTOR_ALPHA, P_PREFILTER_ALPHA, P_SMAX, P_T_HI, P_T_LO, P_TAN_TILT,
+        P_VSMAX, P_Z_HI, P_Z_LO)
+except ImportError:  # without numba the frozen form stays plain Python; its tests skip
+
+    def njit(**_options):
+        return lambda f: f
 
 
 @njit(cache=True, inline="always")
