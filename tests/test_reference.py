@@ -356,3 +356,307 @@ def test_an_unbounded_slope_is_an_error_not_an_endless_loop(compiled):
     ref.reset(np.zeros((6, 3)))
     with pytest.raises(ValueError, match="slope bound is infinite"):
         ref.advance(0.0, 0.01, np.ones(3))
+
+
+# ------------------------------------------------------------------ compiled twin = its frozen form
+# The compiled reference layer is pinned to the bit against the form it had before its substeps
+# were specialised (every H_ij summed, one loop for all laws, tanh always called): a change of
+# speed must not change a single result. _frozen_advance_law below is that form, kept here.
+def _frozen_kernel():
+    """The frozen kernel, compiled on first use (no on-disk cache: a test's own function)."""
+    from numba import njit
+
+    @njit(cache=False)
+    def scalar_pow(x, y):
+        if y == 0.5:
+            return math.sqrt(x)
+        if y == 2.0:
+            return x * x
+        if y == -1.0:
+            return 1.0 / x
+        return x ** y
+
+    @njit(cache=False)
+    def sign(x):
+        return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+    @njit(cache=False)
+    def frozen_advance_law(kind, H, b, r, p0, t, lp, h_max, dt):
+        n_f, n = r.shape
+        dmax = 0.0
+        for i in range(n_f):
+            if H[i, i] > dmax:
+                dmax = H[i, i]
+        c = e_pow = e_slope = inv_phi = phi = 0.0
+        a1 = b1 = g1 = ratio = ex_core = ex_high = core_gain = slope_base = slope_high = slope_layer = 0.0
+        eta = t_pre = cap = 0.0
+        if kind == 0:
+            c, e_pow, phi = lp[0], lp[1], lp[2]
+            e_slope = e_pow - 1.0
+            inv_phi = 1.0 / phi
+        elif kind == 1:
+            ratio = lp[0] / lp[1]
+            a1, b1, g1, phi = lp[2], lp[3], lp[4], lp[5]
+            ex_core = 1.0 - ratio
+            ex_high = 1.0 + ratio
+            core_gain = phi ** (ex_core - 1.0)
+            slope_base = a1 * phi ** -ratio
+            slope_high = b1 * (1.0 + ratio)
+            slope_layer = g1 / phi
+        elif kind == 2:
+            eta, t_pre, cap = lp[0], lp[1], lp[2]
+        elif kind == 3:
+            c = lp[0]
+        else:
+            raise ValueError("advance_law: unknown law code")
+        delta = np.empty((n_f, n))
+        s = 0.0
+        count = 0
+        while s < dt * (1.0 - 1e-12):
+            d_top = 0.0
+            for i in range(n_f):
+                for a in range(n):
+                    acc = 0.0
+                    for j in range(n_f):
+                        acc += H[i, j] * r[j, a]
+                    d = acc - b[i] * p0[a]
+                    delta[i, a] = d
+                    if abs(d) > d_top or d != d:
+                        d_top = abs(d)
+            if kind == 2:
+                steep = cap
+            elif kind == 3:
+                steep = c
+            elif kind == 0:
+                steep = c * (inv_phi + e_pow * scalar_pow(d_top, e_slope))
+            else:
+                steep = slope_base + slope_high * scalar_pow(d_top, ratio) + slope_layer
+            steep *= dmax
+            if steep == math.inf:
+                raise ValueError("the law's slope bound is infinite: the reference layer needs a bounded slope")
+            h = dt - s
+            if h_max < h:
+                h = h_max
+            if steep > 0 and 1.0 / steep < h:
+                h = 1.0 / steep
+            if kind == 0:
+                for i in range(n_f):
+                    for a in range(n):
+                        d = delta[i, a]
+                        u = -c * (math.tanh(d / phi) + scalar_pow(abs(d), e_pow) * sign(d))
+                        r[i, a] += h * u
+            elif kind == 1:
+                for i in range(n_f):
+                    for a in range(n):
+                        e = -delta[i, a]
+                        ae = abs(e)
+                        sg = sign(e)
+                        core = e * core_gain if ae < phi else scalar_pow(ae, ex_core) * sg
+                        u = a1 * core + b1 * (scalar_pow(ae, ex_high) * sg) + g1 * math.tanh(e / phi)
+                        r[i, a] += h * u
+            else:
+                if kind == 3:
+                    k = c
+                else:
+                    tt = t + s
+                    if tt >= t_pre:
+                        k = 0.0
+                    else:
+                        k = eta / (t_pre - tt)
+                        if cap < k:
+                            k = cap
+                if k != 0.0:
+                    for i in range(n_f):
+                        for a in range(n):
+                            r[i, a] += h * (-k * delta[i, a])
+            s += h
+            count += 1
+        return count
+
+    return frozen_advance_law
+
+
+_FROZEN = []
+
+
+def _frozen():
+    if not _FROZEN:
+        _FROZEN.append(_frozen_kernel())
+    return _FROZEN[0]
+
+
+def _bits(x: np.ndarray) -> np.ndarray:
+    """The float64 bit patterns of x (so that -0.0 differs from +0.0, and NaNs compare)."""
+    return np.ascontiguousarray(x, dtype=np.float64).view(np.int64)
+
+
+def _random_h(rng: np.random.Generator, n: int, density: float) -> tuple[np.ndarray, np.ndarray]:
+    """H = L + B and b of a random weighted digraph on n followers with a spanning tree.
+
+    Followers join in a random order, each receiving from the leader or from one who joined
+    before it; ``density`` is the chance of each further link (0: the tree, 1: complete).
+    """
+    order = rng.permutation(n)
+    a = np.zeros((n, n))
+    b = np.zeros(n)
+    b[order[0]] = rng.uniform(0.5, 2.0)
+    for k in range(1, n):
+        parent = int(rng.integers(-1, k))  # -1: the leader
+        if parent < 0:
+            b[order[k]] = rng.uniform(0.5, 2.0)
+        else:
+            a[order[k], order[parent]] = rng.uniform(0.5, 2.0)
+    extra = rng.random((n, n)) < density
+    np.fill_diagonal(extra, False)
+    a[extra] = rng.uniform(0.2, 2.0, int(extra.sum()))
+    return np.diag(a.sum(axis=1) + b) - a, b
+
+
+def _law_specs(rng: np.random.Generator, h_max: float) -> list[tuple[str, int, np.ndarray]]:
+    """Every law code, with each of _scalar_pow's exact forms reached (alpha - 1 = 0.5, 1, 2)."""
+    from ptf_controllers.reference_kernel import LAW_FIXED_TIME, LAW_LINEAR, LAW_PTF_TANH, LAW_TV_PRESCRIBED
+
+    phi = float(rng.uniform(0.02, 0.2))
+    return [
+        ("ptf_alpha_1.5", LAW_PTF_TANH, np.array([rng.uniform(1.0, 150.0), 1.5, phi])),
+        ("ptf_alpha_2", LAW_PTF_TANH, np.array([rng.uniform(1.0, 20.0), 2.0, phi])),
+        ("ptf_alpha_3", LAW_PTF_TANH, np.array([rng.uniform(0.5, 5.0), 3.0, phi])),
+        ("ptf_alpha_1.8", LAW_PTF_TANH, np.array([rng.uniform(1.0, 50.0), 1.8, phi])),
+        ("fixed_time", LAW_FIXED_TIME, np.array([4.0, 9.0, 1.5, 9.0, 8.0, phi])),
+        ("fixed_time_1/3", LAW_FIXED_TIME, np.array([1.0, 3.0, 2.0, 3.0, 5.0, phi])),
+        # t_pre within the run: the gain climbs to its cap, then drops to zero
+        ("tv_prescribed", LAW_TV_PRESCRIBED, np.array([8.0, 0.25, 1.0 / (3.0 * h_max)])),
+        ("linear", LAW_LINEAR, np.array([rng.uniform(1.0, 200.0)])),
+    ]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_reference_layer_is_bit_identical_to_its_frozen_form(seed):
+    """Random graphs (trees to complete, 4-24 followers), n = 3 and 2, every law code, references
+    from 0.01 m to 60 m off (the tanh saturated and not), 40 intervals each: the same bits of r
+    after every interval and the same substep counts. No tolerance: the change must be exact."""
+    pytest.importorskip("numba")
+    from ptf_controllers.reference_kernel import TANH_SATURATION, advance_law
+
+    frozen = _frozen()
+    rng = np.random.default_rng(100 + seed)
+    saturated = unsaturated = 0
+    for n_f, density in ((int(rng.integers(4, 9)), 0.0), (int(rng.integers(4, 25)), 0.15),
+                         (int(rng.integers(12, 25)), 0.6), (int(rng.integers(4, 9)), 1.0)):
+        H, b = _random_h(rng, n_f, density)
+        for n in (3, 2):
+            dt = 0.01
+            h_max = float(rng.choice([0.00028, 0.001, 0.004, 0.01]))
+            for name, kind, lp in _law_specs(rng, h_max):
+                spread = float(rng.choice([0.01, 0.5, 8.0, 60.0]))
+                p0 = rng.uniform(-5.0, 5.0, n)
+                r_new = p0 + rng.uniform(-spread, spread, (n_f, n))
+                r_old = r_new.copy()
+                v0 = rng.uniform(-2.0, 2.0, n)
+                for k in range(40):
+                    t = k * dt
+                    if kind in (0, 1):
+                        x = np.abs(H @ r_old - b[:, None] * p0) / lp[-1]
+                        saturated += int(np.sum(x >= TANH_SATURATION))
+                        unsaturated += int(np.sum(x < TANH_SATURATION))
+                    n_old = frozen(kind, H, b, r_old, p0, t, lp, h_max, dt)
+                    n_new = advance_law(kind, H, b, r_new, p0, t, lp, h_max, dt)
+                    assert n_new == n_old, (name, n_f, n, k)
+                    assert np.array_equal(_bits(r_new), _bits(r_old)), (name, n_f, n, k)
+                    p0 = p0 + v0 * dt + rng.normal(0.0, 0.01, n)
+    assert saturated > 100 and unsaturated > 100  # both branches of the tanh were run
+
+
+def test_compiled_reference_layer_is_bit_identical_where_zeros_and_non_finite_values_meet():
+    """The edge cases of skipping H's zeros: references at exactly 0.0 and -0.0 (signed zeros
+    survive), a follower nobody hears with H_jj = 0 (its column all zero), and references that
+    are inf or NaN (0 * inf is NaN in the full sum): the frozen form's bits in every case."""
+    pytest.importorskip("numba")
+    from ptf_controllers.reference_kernel import advance_law
+
+    frozen = _frozen()
+    rng = np.random.default_rng(5)
+    H, b = _random_h(rng, 6, 0.2)
+    H_iso = H.copy()  # follower 5 receives nobody, and nobody hears it
+    H_iso[5, :] = 0.0
+    H_iso[:, 5] = 0.0
+    b_iso = b.copy()
+    b_iso[5] = 0.0
+    H_rowonly = H_iso.copy()  # follower 5 hears follower 0, nobody hears 5, H_55 = 0
+    H_rowonly[5, 0] = -1.0
+    cases = []
+    for HH, bb in ((H, b), (H_iso, b_iso), (H_rowonly, b_iso)):
+        zeros = np.zeros((6, 3))
+        zeros[::2] = -0.0
+        cases.append((HH, bb, zeros, np.zeros(3)))
+        cases.append((HH, bb, zeros, np.array([-0.0, 0.0, -0.0])))
+        for bad in (math.inf, -math.inf, math.nan):
+            for row in (0, 5):
+                r = rng.uniform(-3.0, 3.0, (6, 3))
+                r[row, 1] = bad
+                cases.append((HH, bb, r, rng.uniform(-1.0, 1.0, 3)))
+        p0 = np.array([1.0, math.inf, 0.0])
+        cases.append((HH, bb, rng.uniform(-3.0, 3.0, (6, 3)), p0))
+    laws = _law_specs(rng, 0.001)
+    checked = 0
+    for HH, bb, r, p0 in cases:
+        for name, kind, lp in laws:
+            r_old, r_new = r.copy(), r.copy()
+            try:
+                n_old = frozen(kind, HH, bb, r_old, p0, 0.0, lp, 0.001, 0.01)
+            except ValueError as err:  # an infinite slope bound: both must refuse alike
+                with pytest.raises(ValueError, match=str(err)):
+                    advance_law(kind, HH, bb, r_new, p0, 0.0, lp, 0.001, 0.01)
+                assert np.array_equal(_bits(r_new), _bits(r_old))
+                continue
+            n_new = advance_law(kind, HH, bb, r_new, p0, 0.0, lp, 0.001, 0.01)
+            assert n_new == n_old, name
+            assert np.array_equal(_bits(r_new), _bits(r_old)), name
+            checked += 1
+    assert checked > 200
+
+
+def test_compiled_tanh_is_exactly_one_from_the_saturation_threshold_on():
+    """TANH_SATURATION is where the kernel stops calling tanh, so tanh must be exactly +-1.0 there
+    and beyond: every double of the 2^22 from 22.0 up and of the 2^22 below -22.0 (doublewise at
+    the threshold), 2^20 log-uniform samples over [22, 1e308] and inf; and the kernel's
+    _tanh(x) is math.tanh(x) bit for bit on both sides of the threshold. tanh(19) < 1 shows the
+    threshold is not far beyond where rounding makes tanh 1 (55 ln(2) / 2 = 19.06)."""
+    pytest.importorskip("numba")
+    from numba import njit
+    from ptf_controllers.reference_kernel import TANH_SATURATION, _tanh
+
+    @njit(cache=False)
+    def count_not_one(start_bits, count, sign):
+        bits = np.empty(1, dtype=np.int64)
+        value = bits.view(np.float64)
+        bad = 0
+        for k in range(count):
+            bits[0] = start_bits + k
+            if math.tanh(sign * value[0]) != sign:
+                bad += 1
+        return bad
+
+    @njit(cache=False)
+    def mismatches(xs):
+        bad = 0
+        for x in xs:
+            a = _tanh(x)
+            b = math.tanh(x)
+            if a != b or math.copysign(1.0, a) != math.copysign(1.0, b):
+                bad += 1
+        return bad
+
+    start = int(np.array([TANH_SATURATION]).view(np.int64)[0])
+    assert count_not_one(start, 1 << 22, 1.0) == 0
+    assert count_not_one(start, 1 << 22, -1.0) == 0
+    rng = np.random.default_rng(11)
+    far = np.exp(rng.uniform(math.log(22.0), math.log(1e308), 1 << 20))
+    assert mismatches(np.concatenate([far, -far, [math.inf, -math.inf]])) == 0
+    assert math.tanh(19.0) < 1.0
+    near = np.array([TANH_SATURATION]).view(np.int64)[0] + np.arange(-(1 << 18), 1 << 18)
+    near = near.view(np.float64)
+    small = rng.uniform(-30.0, 30.0, 1 << 18)
+    xs = np.concatenate([near, -near, small, [0.0, -0.0, math.nan]])
+    assert mismatches(xs[~np.isnan(xs)]) == 0
+    assert math.isnan(_tanh(math.nan))
