@@ -2,7 +2,8 @@
 
 No MuJoCo here: the reference layer is checked against Theorem 1 (its states are the
 paper's single integrators), against the linearised lag formula that sets its boundary
-layer, and its compiled twin, for every law it compiles, against the numpy code.
+layer, and its compiled twin, for every law it compiles, against the numpy code (to
+rounding) and against its own earlier, plain form (to the bit).
 """
 
 from __future__ import annotations
