@@ -486,9 +486,17 @@ def _frozen():
     return _FROZEN[0]
 
 
-def _bits(x: np.ndarray) -> np.ndarray:
-    """The float64 bit patterns of x (so that -0.0 differs from +0.0, and NaNs compare)."""
-    return np.ascontiguousarray(x, dtype=np.float64).view(np.int64)
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether a and b hold the same float64 bit patterns, NaNs aside: the same entries NaN.
+
+    Bits, so that -0.0 differs from +0.0. A NaN's sign and payload are not results: LLVM
+    keeps neither (it may turn -(k d) into (-k) d, flipping a NaN's sign), so the same
+    source compiled in two places may give either NaN.
+    """
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    nan = np.isnan(a)
+    return bool(np.array_equal(nan, np.isnan(b)) and np.array_equal(a[~nan].view(np.int64), b[~nan].view(np.int64)))
 
 
 def _random_h(rng: np.random.Generator, n: int, density: float) -> tuple[np.ndarray, np.ndarray]:
@@ -563,7 +571,7 @@ def test_compiled_reference_layer_is_bit_identical_to_its_frozen_form(seed):
                     n_old = frozen(kind, H, b, r_old, p0, t, lp, h_max, dt)
                     n_new = advance_law(kind, H, b, r_new, p0, t, lp, h_max, dt)
                     assert n_new == n_old, (name, n_f, n, k)
-                    assert np.array_equal(_bits(r_new), _bits(r_old)), (name, n_f, n, k)
+                    assert _same_bits(r_new, r_old), (name, n_f, n, k)
                     p0 = p0 + v0 * dt + rng.normal(0.0, 0.01, n)
     assert saturated > 100 and unsaturated > 100  # both branches of the tanh were run
 
@@ -571,7 +579,8 @@ def test_compiled_reference_layer_is_bit_identical_to_its_frozen_form(seed):
 def test_compiled_reference_layer_is_bit_identical_where_zeros_and_non_finite_values_meet():
     """The edge cases of skipping H's zeros: references at exactly 0.0 and -0.0 (signed zeros
     survive), a follower nobody hears with H_jj = 0 (its column all zero), and references that
-    are inf or NaN (0 * inf is NaN in the full sum): the frozen form's bits in every case."""
+    are inf or NaN (0 * inf is NaN in the full sum): the frozen form's bits in every case, and
+    NaN in the same entries."""
     pytest.importorskip("numba")
     from ptf_controllers.reference_kernel import advance_law
 
@@ -608,11 +617,11 @@ def test_compiled_reference_layer_is_bit_identical_where_zeros_and_non_finite_va
             except ValueError as err:  # an infinite slope bound: both must refuse alike
                 with pytest.raises(ValueError, match=str(err)):
                     advance_law(kind, HH, bb, r_new, p0, 0.0, lp, 0.001, 0.01)
-                assert np.array_equal(_bits(r_new), _bits(r_old))
+                assert _same_bits(r_new, r_old)
                 continue
             n_new = advance_law(kind, HH, bb, r_new, p0, 0.0, lp, 0.001, 0.01)
             assert n_new == n_old, name
-            assert np.array_equal(_bits(r_new), _bits(r_old)), name
+            assert _same_bits(r_new, r_old), name
             checked += 1
     assert checked > 200
 
