@@ -35,9 +35,10 @@ How :func:`control_core` is made fast without changing a bit of its results:
   every array argument) from the compiled code. No divisor of the law is zero for a
   valid state (the thrust is bounded below, the quaternion non-zero).
 
-numba's on-disk cache does not follow calls into another module: the compiled callers
-in ``ptf_mujoco.plant_kernel`` keep the code of this module they were compiled with
-until their own file changes or the cache folder (:mod:`.jit_cache`) is cleared.
+numba's on-disk cache does not follow calls into another module (the compiled callers
+in ``ptf_mujoco.plant_kernel`` would keep the code of this module they were compiled
+with); :mod:`.jit_cache` therefore keeps one cache folder per version of the kernels'
+sources.
 """
 
 from __future__ import annotations
