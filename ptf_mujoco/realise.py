@@ -189,6 +189,8 @@ class Flown:
         if self.tracker is not None:
             self.tracker.reset(p_bar)
             self._est = np.zeros(2 * self.tracker.r.shape[1] + 1)  # the compiled leader tracker
+            bw = self.tracker.leader_bandwidth
+            self._leader_bw = -1.0 if bw is None else float(bw)
 
     def command(self, t: float, dt: float, law, p_bar: np.ndarray, p0: np.ndarray,
                 v: np.ndarray, v0: np.ndarray) -> np.ndarray:
@@ -216,15 +218,14 @@ class Flown:
     def _command_compiled(self, t, dt, law, p_bar, p0, v0) -> np.ndarray:
         from ptf_controllers.command_kernel import reference_command_into
 
-        kind, lp, cfg = self.kernel
         tr, topo = self.tracker, law.topology
+        kind, lp, cfg = self.kernel
         out = np.empty_like(tr.r)
+        # p_bar, p0 and v0 come as float64 C-contiguous arrays (the plant's rows, a difference
+        # of arrays); numba would compile a variant of its own for any other layout
         _, steps = reference_command_into(
-            kind, topo.H, topo.leader_links, lp, tr.h_max, tr.track_gain, tr.brake_accel,
-            -1.0 if tr.leader_bandwidth is None else tr.leader_bandwidth, self._est, tr.r,
-            np.ascontiguousarray(p_bar, dtype=float), np.ascontiguousarray(p0, dtype=float),
-            np.ascontiguousarray(v0, dtype=float), self._offsets_c, float(t), float(dt),
-            cfg is not None, self._no_cfg if cfg is None else cfg, out)
+            kind, topo.H, topo.leader_links, lp, tr.h_max, tr.track_gain, tr.brake_accel, self._leader_bw,
+            self._est, tr.r, p_bar, p0, v0, self._offsets_c, t, dt, cfg is not None, self._cfg, out)
         tr.substeps += steps
         return out
 
@@ -263,7 +264,7 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
         flown._offsets_c = np.ascontiguousarray(np.broadcast_to(
             scenario.offsets if flown.offsets is None else flown.offsets,
             (scenario.n_followers, scenario.dimension)), dtype=float)
-        flown._no_cfg = np.zeros(1)
+        flown._cfg = np.zeros(1) if flown.kernel[2] is None else flown.kernel[2]
     return flown
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -196,11 +197,16 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
         j += 1
 
     leader_acc = flown.uses_leader_acceleration
+    measured = measure.noise or measure.delay
     for k in range(n_steps + 1):
         t = k * dt
         law_t = laws.at(t)
-        pm, p0m, vm, v0m = measure(plant.follower_positions, plant.leader_position,
-                                   plant.follower_velocity, plant.leader_velocity)
+        if measured:
+            pm, p0m, vm, v0m = measure(plant.follower_positions, plant.leader_position,
+                                       plant.follower_velocity, plant.leader_velocity)
+        else:  # what the followers see is the state itself
+            pm, p0m, vm, v0m = (plant.follower_positions, plant.leader_position,
+                                plant.follower_velocity, plant.leader_velocity)
         if k == 0:
             flown.reset(pm - offsets)
         try:
@@ -217,11 +223,12 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
             break
         if k == n_steps:
             break
-        if not np.isfinite(u).all():
+        uu = float(np.vdot(u, u))  # finite iff every entry is (or finite entries overflow it)
+        if not math.isfinite(uu) and not np.isfinite(u).all():
             bad = int(np.flatnonzero(~np.isfinite(u).all(axis=1))[0]) + 1
             failure = f"follower{bad}: the law's command is not finite at t = {t:.6g} s"
             break
-        energy += float(np.vdot(u, u))
+        energy += uu
         try:
             if acc_ff is None:
                 plant.step(u)
