@@ -20,9 +20,14 @@ Then the **plant alone**: ``MujocoPlant.step`` with a fixed hover command (zero 
 for the followers, the leader on its plan) over the scenario's law periods, interleaved
 with bare physics again, as the ratio plant / bare physics (the cost of the inner loop,
 drag, checks and separation tracking on top of ``mj_step``), the median of the ratios
-of each repeat's two runs. And, with ``--fresh N`` (default 3; 0 skips it), a **fresh
+of each repeat's two runs. Then bare physics **along the flight's own states** (its
+state at the start of every law period, set and stepped; only ``mj_step`` timed): what
+this flight's physics costs, more than hovering, as a second floor beside the first.
+And, with ``--fresh N`` (default 3; 0 skips it), a **fresh
 process**: ``ptf-mujoco run SCENARIO --no-rrd`` in a new interpreter, N times (median),
-against the same run warm in this process. Prints seconds, microseconds per physics
+against the same run warm in this process. Every time but the fresh process's is CPU time of this process (``--clock wall`` for
+wall-clock time; on a shared machine CPU time leaves out the time other work took).
+Prints seconds, microseconds per physics
 step, the real-time factor and the ratios, with ``nproc`` and the CPU model, and each
 target of the testbed's speed budget as met or missed.
 Gains are designed once (in-process cache) in an untimed warm-up. ``--quick`` shortens
@@ -58,13 +63,19 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+#: The clock every timing but the fresh process's uses: CPU time of this process by
+#: default (``--clock cpu``: a shared machine's stolen time is not counted, so the ratios
+#: hold still), or wall-clock time (``--clock wall``).
+clock: Callable[[], float] = time.process_time
+
+
 def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[float]]:
-    """Median and all wall-clock times [s] of ``repeats`` calls of ``fn``."""
+    """Median and all times [s] of ``repeats`` calls of ``fn`` (on :data:`clock`)."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times), times
 
 
@@ -113,6 +124,50 @@ def plant_alone(scenario) -> Callable[[], None]:
     return run
 
 
+def flight_floor(scenario) -> Callable[[], None]:
+    """A callable that steps bare physics along the states of one flight of the scenario.
+
+    One flight is flown first (untimed) and MuJoCo's state, controls and applied forces
+    are kept at the start of every law period; the callable sets each in turn and times
+    only ``mj_step(nstep=...)`` over the period's physics steps: the physics this very
+    flight needs, which costs more than hovering (moving rotors, nearby hulls).
+    Returns the time in a list attribute ``seconds`` of the callable, per call.
+    """
+    import mujoco
+
+    from ptf_mujoco import mujoco_plant
+    from ptf_mujoco.runner import make_plant, run_controller
+
+    plant = make_plant(scenario)
+    kept = []
+    step = mujoco_plant.MujocoPlant.step
+
+    def keeping(self, *args, **kw):
+        d = self.data
+        kept.append((d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.ctrl.copy(), d.xfrc_applied.copy()))
+        return step(self, *args, **kw)
+
+    mujoco_plant.MujocoPlant.step = keeping
+    try:
+        run_controller(scenario, scenario.controllers[0], plant)
+    finally:
+        mujoco_plant.MujocoPlant.step = step
+    m, d = plant.model, mujoco.MjData(plant.model)
+    nstep = plant.n_inner * plant.n_physics
+
+    def run() -> None:
+        total = 0.0
+        for qpos, qvel, act, ctrl, xfrc in kept:
+            d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:], d.xfrc_applied[:] = qpos, qvel, act, ctrl, xfrc
+            t0 = clock()
+            mujoco.mj_step(m, d, nstep=nstep)
+            total += clock() - t0
+        run.seconds.append(total)
+
+    run.seconds = []
+    return run
+
+
 def step_path(plant) -> str:
     """How the plant steps a law period (older trees, benchmarked for comparison, lack the newer paths)."""
     period = getattr(plant, "_period_kernel", None)
@@ -152,11 +207,11 @@ def timed_verdicts() -> list[float]:
     inner = runner.feasibility_report
 
     def timed(*args, **kw):
-        t0 = time.perf_counter()
+        t0 = clock()
         try:
             return inner(*args, **kw)
         finally:
-            spent.append(time.perf_counter() - t0)
+            spent.append(clock() - t0)
 
     runner.feasibility_report = timed
     return spent
@@ -193,7 +248,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="repeats per measurement (median)")
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="a MuJoCo scenario")
     ap.add_argument("--fresh", type=int, default=3, help="fresh-process runs (0: skip)")
+    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                    help="CPU time of this process (default) or wall-clock time")
     args = ap.parse_args(argv)
+    global clock
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
 
     from ptf_mujoco.record import record_run
     from ptf_mujoco.runner import run_scenario
@@ -203,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario(args.scenario, duration=duration)
     n_steps = scenario.n_steps
     print(f"nproc {os.cpu_count()}, CPU {cpu_model()}, python {platform.python_version()}, "
-          f"numpy {np.__version__}")
+          f"numpy {np.__version__}; clock: {'CPU time' if args.clock == 'cpu' else 'wall'}")
     import mujoco
 
     print(f"mujoco {mujoco.__version__}; scenario {scenario.name}: {scenario.duration:g} s simulated, "
@@ -261,11 +320,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ratio {name}: {r:.2f} (target <= {limit:g}: {'met' if r <= limit else 'MISSED'})")
     print(f"ratio recording on / off:  {med['loop + recording'] / med['whole warm run']:.3f}")
     print(f"bare physics {b / n_steps * 1e6:.1f} us/step, real-time factor {scenario.duration / b:.1f}")
+    floor, hover = flight_floor(scenario), bare_physics(scenario)
+    th = []
+    for _ in range(args.repeats):
+        floor()
+        th.append(median_time(hover, 1)[0])
+    f_med = statistics.median(floor.seconds)
+    print(f"bare physics along the flight's own states: {f_med:.3f} s ({f_med / n_steps * 1e6:.1f} us/step), "
+          f"{statistics.median(x / y for x, y in zip(floor.seconds, th)):.2f} times hovering; flight loop / "
+          f"that floor: {statistics.median(flight) / f_med:.2f}")
     print_plant_alone(scenario, args.repeats)
     if args.fresh > 0:
         fresh = fresh_process(Path(args.scenario), duration, args.fresh)
         f = statistics.median(fresh)
-        extra = f - med["whole warm run"]
+        warm_wall = []
+        for _ in range(args.fresh):  # the same run warm, on the same (wall) clock
+            t0 = time.perf_counter()
+            loop()
+            warm_wall.append(time.perf_counter() - t0)
+        extra = f - statistics.median(warm_wall)
         print(f"fresh process `ptf-mujoco run {Path(args.scenario).name} --no-rrd`: {f:.2f} s (median of "
               f"{args.fresh}: {' '.join(f'{t:.2f}' for t in fresh)}), {extra:.2f} s longer than the same run warm "
               f"(target <= {FRESH_EXTRA:g} s: {'met' if extra <= FRESH_EXTRA else 'MISSED'})")
