@@ -320,6 +320,18 @@ def _fixed_time_loop(ptr, cols, vals, bp, r, delta, lp, dmax, h_max, dt):  # pra
     return s, count, True
 
 
+@njit(cache=True, inline="always")
+def _linear_gain(kind, k_linear, eta, t_pre, cap, tt):  # pragma: no cover - compiled
+    """The gain of LAW_LINEAR (``k_linear``) or of LAW_TV_PRESCRIBED at time ``tt``:
+    eta / (t_pre - tt) capped at ``cap``, and 0 from t_pre on."""
+    if kind == LAW_LINEAR:
+        return k_linear
+    if tt >= t_pre:
+        return 0.0
+    k = eta / (t_pre - tt)
+    return cap if cap < k else k
+
+
 @njit(cache=True)
 def _linear_loop(ptr, cols, vals, bp, r, delta, kind, lp, t, dmax, h_max, dt):  # pragma: no cover - compiled
     """The substeps of :func:`advance_law` for LAW_LINEAR and LAW_TV_PRESCRIBED."""
@@ -333,16 +345,7 @@ def _linear_loop(ptr, cols, vals, bp, r, delta, kind, lp, t, dmax, h_max, dt):  
     s = 0.0
     count = 0
     while s < dt * (1.0 - 1e-12):
-        if kind == LAW_LINEAR:
-            k = lp[0]
-        else:
-            tt = t + s
-            if tt >= t_pre:
-                k = 0.0
-            else:
-                k = eta / (t_pre - tt)
-                if cap < k:
-                    k = cap
+        k = _linear_gain(kind, lp[0], eta, t_pre, cap, t + s)
         if k != 0.0:  # a zero gain commands nothing (numpy returns zeros), whatever delta is
             d_top = _local_error(ptr, cols, vals, bp, r, delta)
             if not d_top < math.inf:
@@ -428,16 +431,7 @@ def _full_rows_loop(kind, H, b, r, p0, t, lp, h_max, dt, s, count):  # pragma: n
                     u = a1 * core + b1 * (_scalar_pow(ae, ex_high) * sg) + g1 * math.tanh(e / phi)
                     r[i, a] += h * u
         else:
-            if kind == LAW_LINEAR:
-                k = c
-            else:
-                tt = t + s
-                if tt >= t_pre:
-                    k = 0.0
-                else:
-                    k = eta / (t_pre - tt)
-                    if cap < k:
-                        k = cap
+            k = _linear_gain(kind, c, eta, t_pre, cap, t + s)
             if k != 0.0:
                 for i in range(n_f):
                     for a in range(n):
