@@ -25,7 +25,6 @@ daqp is a dependency; ``pip install quadprog osqp clarabel proxsuite`` for the r
 from __future__ import annotations
 
 import argparse
-import platform
 import sys
 import time
 from pathlib import Path
@@ -35,18 +34,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench_loop import cpu_model  # noqa: E402  (benchmarks/ is on sys.path: the script's folder)
+
 from ptf_controllers.safety import SafetyFilter  # noqa: E402
-
-
-def cpu_model() -> str:
-    """CPU model name from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def formation(k_active: int):
