@@ -148,10 +148,19 @@ def flight_floor(scenario) -> Callable[[], None]:
         return step(self, *args, **kw)
 
     mujoco_plant.MujocoPlant.step = keeping
+    segments = None
+    try:  # every period through MujocoPlant.step: no compiled runs of periods (ptf_mujoco.flight_kernel)
+        from ptf_mujoco import flight_kernel
+
+        segments, flight_kernel.segments_for = flight_kernel.segments_for, lambda *a, **k: None
+    except ImportError:  # an older tree
+        pass
     try:
         run_controller(scenario, scenario.controllers[0], plant)
     finally:
         mujoco_plant.MujocoPlant.step = step
+        if segments is not None:
+            flight_kernel.segments_for = segments
     m, d = plant.model, mujoco.MjData(plant.model)
     nstep = plant.n_inner * plant.n_physics
 

@@ -412,11 +412,8 @@ class MujocoPlant:
         xfrc = self._xfrc_view
         # saturation counts of this interval: one buffer, read within the interval only
         # (_count_interval)
-        sat_count = getattr(self, "_sat_count", None)
-        if sat_count is None:
-            sat_count = self._sat_count = np.zeros(self.index.n_vehicles)
-        else:
-            sat_count[:] = 0.0
+        sat_count = self._sat_count_buffer()
+        sat_count[:] = 0.0
         if wind is None and self.fused_period:
             period = self._period_kernel()
             if period is not None:
@@ -437,6 +434,13 @@ class MujocoPlant:
             self.t = self.k_physics * dt
         self._thrust = thrust
         self._end_interval(sat_count)
+
+    def _sat_count_buffer(self) -> np.ndarray:
+        """(N+1,) the saturation counts of an interval: one buffer, read within the interval only."""
+        sat_count = getattr(self, "_sat_count", None)
+        if sat_count is None:
+            sat_count = self._sat_count = np.zeros(self.index.n_vehicles)
+        return sat_count
 
     def _period_kernel(self):
         """The compiled law period, or None where it cannot run here.
@@ -525,6 +529,15 @@ class MujocoPlant:
         """
         self._count_interval(sat_count)
         self._read(state)
+        self._book(code)
+
+    def _book(self, code: int) -> None:
+        """What the compiled book-keeping's status ``code`` leaves to Python, after the read-back.
+
+        The exact distances of the pairs within the margin, a new smallest lower bound,
+        the contact check (whenever MuJoCo has contacts) and the detailed checks, in
+        that order.
+        """
         kern = self._period
         if code & kern.PERIOD_CLOSE:
             self._exact_separation(self._close[:int(self._sep_out[2])].tolist(), self._gap)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -118,6 +119,18 @@ class _LawSchedule:
         return {"link_drops": out}
 
 
+def _segment_samples(extras: dict, n_samples: int, plant, t_s, lead_s, lead_v, pos_s, vel_s, u_s) -> dict:
+    """The run's sample arrays by name, for :mod:`ptf_mujoco.flight_kernel`; the plant's extras created here.
+
+    The extras get the keys, order, shapes and dtypes that storing the plant's
+    ``sample_extras`` and ``interval_extras`` would give them.
+    """
+    for key, val in (*plant.sample_extras().items(), *plant.interval_extras().items()):
+        extras[key] = (np.zeros if key == "wind" else np.empty)((n_samples, *np.shape(val)),
+                                                                 dtype=np.asarray(val).dtype)
+    return {"t": t_s, "lead": lead_s, "lead_v": lead_v, "pos": pos_s, "vel": vel_s, "u": u_s, **extras}
+
+
 def make_plant(scenario: Scenario) -> Plant:
     if scenario.plant == "kinematic":
         return KinematicPlant(scenario)
@@ -198,7 +211,45 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
 
     leader_acc = flown.uses_leader_acceleration
     measured = measure.noise or measure.delay
-    for k in range(n_steps + 1):
+    segments = None
+    if scenario.plant == "mujoco" and not os.environ.get("PTF_MUJOCO_NO_JIT"):
+        from .flight_kernel import segments_for
+
+        segments = segments_for(scenario, flown, plant, stride=stride, leader_acc=leader_acc, n_steps=n_steps,
+                                samples=lambda: _segment_samples(extras, n_samples, plant, t_s, lead_s, lead_v,
+                                                                 pos_s, vel_s, u_s))
+    k = 0
+    while k <= n_steps:
+        if segments is not None:
+            from .flight_kernel import BOOK, DONE, NOT_FINITE
+
+            if k == 0:
+                flown.reset(plant.follower_positions - offsets)
+            j0 = j
+            reason, code, k, j, flown_periods = segments.fly(k, j)
+            for i in range(flown_periods):  # the run loop's own sum, in its order
+                energy += float(np.vdot(u_s[j0 + i], u_s[j0 + i]))
+            if reason == DONE:
+                break
+            if reason == NOT_FINITE:
+                u, t = u_s[j - 1], k * dt
+                bad = int(np.flatnonzero(~np.isfinite(u).all(axis=1))[0]) + 1
+                failure = f"follower{bad}: the law's command is not finite at t = {t:.6g} s"
+                break
+            if reason == BOOK:  # period k - 1 was flown; Python finishes its book-keeping
+                u = u_s[j - 1]
+                try:
+                    plant._book(code)
+                except SimulationError as exc:
+                    failure = str(exc)
+                    collision = getattr(exc, "vehicles", None) and {"vehicles": list(exc.vehicles), "t": exc.t}
+                    if (j < n_samples and np.isfinite(plant.follower_positions).all()
+                            and np.isfinite(plant.leader_position).all()):
+                        take_sample(k * dt, u)
+                        store(j - 1, interval_extras())
+                    break
+                continue
+            # TABLE: the plan's table ends within period k, which flies below
         t = k * dt
         law_t = laws.at(t)
         if measured:
@@ -207,7 +258,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
         else:  # what the followers see is the state itself
             pm, p0m, vm, v0m = (plant.follower_positions, plant.leader_position,
                                 plant.follower_velocity, plant.leader_velocity)
-        if k == 0:
+        if k == 0 and segments is None:
             flown.reset(pm - offsets)
         try:
             u = flown.command(t, dt, law_t, pm - offsets, p0m, vm, v0m)
@@ -246,6 +297,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
                 if interval_extras is not None:
                     store(j - 1, interval_extras())
             break
+        k += 1
     if interval_extras is not None and j >= 2 and failure is None:
         store(j - 1, {key: extras[key][j - 2] for key in interval_extras()})  # no interval after the last sample
     energy *= dt / N
