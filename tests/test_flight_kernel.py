@@ -6,7 +6,7 @@ must be the same bit for bit as when every period goes through Python. The cases
 the exits back to Python: pairs within the separation margin (the start of
 hexagon_case1), the end of the plant's plan table (every 1024 inner steps, 2.048 s at
 the default rates), and a collision (hexagon_unfiltered, no filter: the command kernel
-without it).
+without it); and 25 vehicles (hexagon_rings24).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def _both(name: str, duration: float, monkeypatch):
 
 
 @pytest.mark.parametrize("name, duration", [("hexagon_case1", 4.5), ("hexagon_case2", 2.5),
-                                            ("hexagon_unfiltered", 1.0)])
+                                            ("hexagon_unfiltered", 1.0), ("hexagon_rings24", 1.0)])
 def test_compiled_runs_of_periods_give_the_python_loops_run_bit_for_bit(name, duration, monkeypatch):
     fast, slow = _both(name, duration, monkeypatch)
     for f in FIELDS:
