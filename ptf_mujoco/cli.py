@@ -41,7 +41,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, help="output folder (default: out/<scenario name>)")
     r.add_argument("--no-rrd", action="store_true", help="do not write the rerun recording DIR/trace.rrd")
     r.add_argument("--seed", type=_seed, help="replace the scenario's seed, an integer >= 0 (all randomness derives from it)")
-    r.add_argument("--force", action="store_true", help="overwrite results already in the output folder")
+    r.add_argument("--tp", type=float, help="replace the prescribed time T_p [s] of every ptf (and python) controller")
+    r.add_argument("--duration", type=float, help="replace the simulated duration [s]")
+    r.add_argument("--force", action="store_true",
+                   help="overwrite results already in the output folder (the default folder's results of an "
+                        "earlier run of the same scenario are replaced without it)")
 
     t = sub.add_parser("table", help="run scenarios (no recording) and print a markdown results table")
     t.add_argument("scenarios", nargs="+", type=Path, help="scenario TOML files or shipped scenario names")
@@ -196,31 +200,82 @@ def _versions() -> dict:
     return out
 
 
-def _prepare_out(out: Path, force: bool) -> None:
-    """Create the output folder; refuse to mix with an earlier run's results unless forced."""
+def _prepare_out(out: Path, force: bool, *, scenario=None) -> Path:
+    """Create the output folder; refuse to mix with an earlier run's results unless forced.
+
+    Returns the folder to write into: ``out`` itself, or, where ``scenario`` is given (the
+    default folder) and ``out`` holds the results of an earlier run of that same scenario
+    file, a new folder beside it that :func:`_swap_in` puts in its place once the run is
+    complete (the earlier results stay as they were until then).
+    """
     from .errors import ScenarioError
 
     if out.exists() and not out.is_dir():
         raise ScenarioError(out, "--out", "exists and is not a folder")
     old = [out / "summary.json", *sorted(out.glob("trace*.rrd"))] if out.is_dir() else []
     old = [p for p in old if p.exists()]
+    if old and not force and scenario is not None and _earlier_run_of(out, scenario):
+        import tempfile
+
+        return Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
     if old and not force:
         raise ScenarioError(out, "--out", f"already holds results ({', '.join(p.name for p in old)}); "
                             "use --force to overwrite or choose another folder")
     out.mkdir(parents=True, exist_ok=True)
     for p in old:  # forced: remove them first, so an interrupted run leaves no stale result
         p.unlink()
+    return out
+
+
+def _earlier_run_of(out: Path, scenario) -> bool:
+    """Whether ``out`` holds only an earlier run's results of this scenario file (summary.json says so)."""
+    import json
+
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(summary, dict) or summary.get("scenario_file") != scenario.path:
+        return False
+    ours = {"summary.json"} | {p.name for p in out.glob("trace*.rrd")}
+    return all(p.name in ours for p in out.iterdir())
+
+
+def _swap_in(work: Path, out: Path) -> None:
+    """Put the complete results in ``work`` in place of the earlier ones in ``out``."""
+    import shutil
+
+    if work == out:
+        return
+    old = out.with_name(f"{work.name}.old")
+    out.rename(old)
+    work.rename(out)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _run(args) -> int:
-    from .io import write_json_atomic
-    from .runner import make_plant, run_controller
+    from .runner import make_plant
     from .scenario import load_scenario
 
-    scenario = load_scenario(args.scenario, seed=args.seed)
+    overrides = None if args.tp is None else {"tp": args.tp}
+    scenario = load_scenario(args.scenario, seed=args.seed, overrides=overrides, duration=args.duration)
     plant = make_plant(scenario)  # a model that does not load is bad input: fail before any output
     out = args.out if args.out is not None else Path("out") / scenario.name
-    _prepare_out(out, args.force)
+    work = _prepare_out(out, args.force, scenario=scenario if args.out is None else None)
+    try:
+        return _fly_and_write(args, scenario, plant, out, work)
+    finally:
+        if work != out and work.exists():  # interrupted or failed before the swap: the earlier results stay
+            import shutil
+
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def _fly_and_write(args, scenario, plant, out: Path, work: Path) -> int:
+    """The runs of ``_run``, written into ``work`` and, once complete, put in place at ``out``."""
+    from .io import write_json_atomic
+    from .runner import run_controller
+
     runs = [run_controller(scenario, spec, plant, before_flight=_announce) for spec in scenario.controllers]
     print(f"{scenario.name}: {scenario.plant} plant, {scenario.duration:g} s, dt = {scenario.dt:g} s, "
           f"settle_tol = {scenario.settle_tol:g} m, seed = {scenario.seed}")
@@ -247,14 +302,14 @@ def _run(args) -> int:
             for r, entry in zip(runs, entries):
                 name = "trace.rrd" if len(runs) == 1 else f"trace_{r.spec.label}.rrd"
                 try:
-                    path = record_run(r.result, out / name, edges=scenario.topology.edges(),
-                                      slot_offsets=scenario.offsets, recording_id=f"{scenario.name}/{r.spec.label}")
+                    record_run(r.result, work / name, edges=scenario.topology.edges(),
+                               slot_offsets=scenario.offsets, recording_id=f"{scenario.name}/{r.spec.label}")
                 except Exception as exc:  # the results stand without their recording
                     entry["recording_error"] = f"{type(exc).__name__}: {exc}"
                     print(f"{r.spec.label}: recording not written: {entry['recording_error']}", file=sys.stderr)
                     continue
-                entry["recording"] = str(path)
-                print(f"wrote {path}")
+                entry["recording"] = str(out / name)
+                print(f"wrote {out / name}")
     failed = [r for r in runs if not r.ok]
     record_failed = any("recording_error" in e for e in entries)
     summary = {
@@ -275,8 +330,9 @@ def _run(args) -> int:
               f"({summary['design_bounds']})", file=sys.stderr)
     if failed:
         summary["reason"] = "; ".join(f"{r.spec.label}: {r.extra['reason']}" for r in failed)
-    path = write_json_atomic(out / "summary.json", summary)
-    print(f"wrote {path}")
+    write_json_atomic(work / "summary.json", summary)
+    _swap_in(work, out)
+    print(f"wrote {out / 'summary.json'}")
     return EXIT_FAILED_RUN if failed or record_failed else 0
 
 

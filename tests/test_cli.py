@@ -113,3 +113,28 @@ def test_vehicle_report_follows_a_scenarios_inner_loop():
     assert "4.76 rad/s" in next(line for line in default.stdout.splitlines() if line.startswith("vel_xy"))
     bad = cli("vehicle", "--scenario", SCENARIOS / "paper_example1_case1.toml")
     assert bad.returncode == 2 and "is not 'mujoco'" in bad.stderr
+
+
+def test_the_same_run_twice_into_the_default_folder_replaces_its_results(tmp_path):
+    # the README's first command, twice in a row: the default folder out/<scenario> holds
+    # the first run's results, which the second replaces (here with a shorter T_p and
+    # duration from the command line, so the two are told apart)
+    sc = SCENARIOS / "hexagon_case1.toml"
+    first = cli("run", sc, "--duration", "0.2", "--no-rrd", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    second = cli("run", sc, "--duration", "0.3", "--tp", "5", "--no-rrd", cwd=tmp_path)
+    assert second.returncode == 0, second.stderr
+    out = tmp_path / "out" / "hexagon_case1"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["duration"] == 0.3 and s["runs"][0]["tp"] == 5.0
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["hexagon_case1"]  # nothing left aside
+
+
+def test_a_default_folder_holding_anything_else_is_refused_and_left_as_it_was(tmp_path):
+    out = tmp_path / "out" / "hexagon_case1"
+    out.mkdir(parents=True)
+    (out / "summary.json").write_text(json.dumps({"scenario_file": "/elsewhere/hexagon_case1.toml"}))
+    r = cli("run", SCENARIOS / "hexagon_case1.toml", "--duration", "0.2", "--no-rrd", cwd=tmp_path)
+    assert r.returncode == 2 and "already holds results" in r.stderr and "--force" in r.stderr
+    assert json.loads((out / "summary.json").read_text()) == {"scenario_file": "/elsewhere/hexagon_case1.toml"}
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["hexagon_case1"]
