@@ -343,22 +343,19 @@ def test_example_law_toml_and_object_fly_the_same(base):
 
 # --------------------------------------------------------------------------- the README example
 def _example_blocks() -> list[tuple[Path, str]]:
+    """The Python example between the markers of docs/api.md and of README.md (both must have one)."""
     out = []
     for doc in (ROOT / "docs" / "api.md", ROOT / "README.md"):
-        if not doc.is_file():
-            continue
         text = doc.read_text(encoding="utf-8")
         m = re.search(r"<!-- example:start -->\s*```python\n(.*?)```\s*<!-- example:end -->", text, re.S)
-        if m is None:
-            assert doc.name == "README.md", f"{doc}: no example between the markers"
-            continue
+        assert m is not None, f"{doc}: no example between the markers"
         out.append((doc, m.group(1)))
     return out
 
 
-def test_example_blocks_agree():
-    blocks = {code for _, code in _example_blocks()}
-    assert len(blocks) == 1
+def test_the_readme_and_the_api_guide_show_the_same_example():
+    (_, api), (_, readme) = _example_blocks()
+    assert readme == api and "ptf.fly(" in readme
 
 
 def test_example_runs_verbatim_from_an_empty_folder(tmp_path):

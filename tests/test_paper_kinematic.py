@@ -52,13 +52,33 @@ def test_example1_settles_before_tp_and_stays_in_the_sampling_band(example1):
     assert e[0] > 1.0
 
 
-def test_example1_settling_time_is_independent_of_initial_state():
-    # Case 2 starts ~10 m further away than case 1; both are bounded by T_p = 2 s
-    times = []
-    for case in (1, 2):
-        sc, runs = _scenario_runs(f"paper_example1_case{case}")
-        times.append(runs[0].metrics.settling_time)
-    assert all(t < 2.0 for t in times)
+def test_example1_settling_time_is_bounded_by_tp_independently_of_the_initial_state():
+    # Theorem 1: the settling time is bounded by T_p whatever the start. Twelve starts
+    # drawn at random (seed 7, never tuned on), the followers scattered over boxes from
+    # 1 m to 300 m wide (log-uniform): a start tens of metres further than the paper's must
+    # settle by the same T_p = 2 s, within the sampling band (the paper's claim, with the
+    # tolerance the sampling allows; ``sampling_band``)
+    import tomllib
+
+    from ptf_mujoco.scenario import parse_scenario
+
+    path = SCENARIOS / "paper_example1_case1.toml"
+    data = tomllib.loads(path.read_text())
+    data["duration"] = 2.5  # T_p plus 0.5 s to see it held
+    rng = np.random.default_rng(7)
+    widths = np.exp(rng.uniform(np.log(1.0), np.log(300.0), 12))
+    spread, settled = [], []
+    for w in widths:
+        data["followers"] = {"positions": (rng.uniform(-0.5, 0.5, (6, 2)) * w).tolist()}
+        sc = parse_scenario(data, file=path)
+        run = run_controller(sc, sc.controllers[0])
+        spread.append(float(max_error(run.result)[0]))
+        settled.append(run.metrics.settling_time)
+        assert run.metrics.settling_time <= sc.tp, (w, run.metrics.settling_time)
+        assert run.metrics.max_error_after_tp <= _band(sc, run), w
+    # the starts really differ: initial errors over more than an order of magnitude (the
+    # slots sit a few metres from the origin, so the smallest boxes still start metres off)
+    assert max(spread) > 10 * min(spread)
 
 
 @pytest.fixture(scope="module")
