@@ -19,6 +19,23 @@ EXIT_USAGE = 2
 
 _SCENARIO_HELP = "scenario TOML file, or the name of a shipped scenario (see `ptf-mujoco scenarios`)"
 
+#: Each command's examples, shown at the end of its --help.
+EXAMPLES = {
+    "design": "ptf-mujoco design paper_example2 --gamma 0.008\n  ptf-mujoco design hexagon_case1 --tp 5 --json",
+    "run": "ptf-mujoco run hexagon_case1\n  ptf-mujoco run hexagon_case1 --tp 5 --duration 8 --no-rrd --out out/tp5",
+    "table": "ptf-mujoco table paper_example1_case1 paper_example3 --windows 0,1,2,4",
+    "sweep": "ptf-mujoco sweep tiny_hexagon --workers 2\n  ptf-mujoco sweep hexagon_envelope --resume",
+    "scenarios": "ptf-mujoco scenarios",
+    "view": "ptf-mujoco view out/hexagon_case1/trace.rrd",
+    "vehicle": "ptf-mujoco vehicle\n  ptf-mujoco vehicle --scenario hexagon_case1",
+}
+
+
+def _command(sub, name: str, help: str):
+    """A subcommand whose --help ends with its examples (:data:`EXAMPLES`)."""
+    return sub.add_parser(name, help=help, epilog=f"example:\n  {EXAMPLES[name]}",
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -28,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    d = sub.add_parser("design", help="Algorithm 1: PTF gains for a scenario's topology and bounds")
+    d = _command(sub, "design", "Algorithm 1: PTF gains for a scenario's topology and bounds")
     d.add_argument("scenario", type=Path, help=_SCENARIO_HELP)
     g = d.add_mutually_exclusive_group()
     g.add_argument("--gamma", type=float, help="design parameter gamma in (0, gamma_max]")
@@ -36,7 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--tp", type=float, help="prescribed time T_p [s]")
     d.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
-    r = sub.add_parser("run", help="run every controller of a scenario and write DIR/summary.json")
+    r = _command(sub, "run", "run every controller of a scenario and write DIR/summary.json")
     r.add_argument("scenario", type=Path, help=_SCENARIO_HELP)
     r.add_argument("--out", type=Path, help="output folder (default: out/<scenario name>)")
     r.add_argument("--no-rrd", action="store_true", help="do not write the rerun recording DIR/trace.rrd")
@@ -47,12 +64,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="overwrite results already in the output folder (the default folder's results of an "
                         "earlier run of the same scenario are replaced without it)")
 
-    t = sub.add_parser("table", help="run scenarios (no recording) and print a markdown results table")
+    t = _command(sub, "table", "run scenarios (no recording) and print a markdown results table")
     t.add_argument("scenarios", nargs="+", type=Path, help="scenario TOML files or shipped scenario names")
     t.add_argument("--windows", type=_windows, metavar="T0,T1,...",
                    help="also give max_i |xi_i| over each window [T0, T1), [T1, T2), ... [s]")
 
-    s = sub.add_parser("sweep", help="fly a base scenario from many random starts over a grid of variants "
+    s = _command(sub, "sweep", "fly a base scenario from many random starts over a grid of variants "
                        "(Monte-Carlo envelope; see docs/sweep.md)")
     s.add_argument("sweep", type=Path, help="sweep TOML file, or the name of a shipped sweep "
                    "(see `ptf-mujoco scenarios`)")
@@ -65,12 +82,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--resume", action="store_true", help="fly only the runs missing from DIR/runs.csv")
     s.add_argument("--force", action="store_true", help="delete the results already in the output folder")
 
-    sub.add_parser("scenarios", help="list the shipped scenarios and sweeps (run them by name)")
+    _command(sub, "scenarios", "list the shipped scenarios and sweeps (run them by name)")
 
-    w = sub.add_parser("view", help="open a recording in the rerun viewer")
+    w = _command(sub, "view", "open a recording in the rerun viewer")
     w.add_argument("recording", type=Path, help=".rrd file written by `run`")
 
-    v = sub.add_parser("vehicle", help="vehicle parameters, inner-loop gains, bandwidths and margins")
+    v = _command(sub, "vehicle", "vehicle parameters, inner-loop gains, bandwidths and margins")
     v.add_argument("model", nargs="?", type=Path, help="MJCF model (default: models/quad_swarm.xml)")
     v.add_argument("--scenario", type=Path,
                    help="take the model, inner-loop rate and [inner_loop] pole targets from a mujoco scenario")

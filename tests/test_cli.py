@@ -138,3 +138,26 @@ def test_a_default_folder_holding_anything_else_is_refused_and_left_as_it_was(tm
     assert r.returncode == 2 and "already holds results" in r.stderr and "--force" in r.stderr
     assert json.loads((out / "summary.json").read_text()) == {"scenario_file": "/elsewhere/hexagon_case1.toml"}
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["hexagon_case1"]
+
+
+def test_every_commands_help_ends_with_examples_that_parse_and_name_shipped_files():
+    # each command's --help shows its examples; every example must be a valid command
+    # line whose scenario or sweep is one the package ships (from any folder)
+    import shlex
+
+    from ptf_mujoco.cli import EXAMPLES, _parser
+    from ptf_mujoco.scenario import resolve_file
+
+    parser = _parser()
+    for command, text in EXAMPLES.items():
+        r = cli(command, "--help")
+        assert r.returncode == 0 and "example:" in r.stdout and text.splitlines()[0] in r.stdout, command
+        for line in text.splitlines():
+            argv = shlex.split(line.strip())
+            assert argv[0] == "ptf-mujoco" and argv[1] == command, line
+            args = parser.parse_args(argv[1:])
+            for name in getattr(args, "scenarios", None) or [getattr(args, "scenario", None)]:
+                if name is not None:
+                    assert resolve_file(name).is_file(), line
+            if command == "sweep":
+                assert resolve_file(args.sweep, folder="sweeps", what="sweep").is_file(), line
