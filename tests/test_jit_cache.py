@@ -50,3 +50,34 @@ def test_the_shipped_tree_digests_its_kernel_modules():
     here = Path(jit_cache.__file__).resolve().parent
     assert (here / "cascade_kernel.py").exists() and (here.parent / "ptf_mujoco" / "plant_kernel.py").exists()
     assert jit_cache.sources_digest() == jit_cache.sources_digest(here)
+
+
+def test_importing_the_kernels_leaves_other_numba_code_to_numbas_own_rules(tmp_path):
+    # a user's own cached function in the same process keeps numba's default place (beside
+    # its source), and nothing process-wide (NUMBA_CACHE_DIR, numba.config.CACHE_DIR) is set
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "userkernel.py").write_text(
+        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    code = (
+        "import os, sys\n"
+        "import ptf_mujoco.plant_kernel, ptf_controllers.cascade_kernel as ck\n"
+        "sys.path.insert(0, sys.argv[1])\n"
+        "import userkernel\n"
+        "from numba.core import config\n"
+        "ours = ck.control_core._cache._impl._locator\n"
+        "theirs = userkernel.twice._cache._impl._locator\n"
+        "print(type(ours).__name__, ours.get_cache_path())\n"
+        "print(type(theirs).__name__, theirs.get_cache_path())\n"
+        "print(repr(config.CACHE_DIR), os.environ.get('NUMBA_CACHE_DIR'))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    ours, theirs, process = r.stdout.splitlines()
+    assert ours.startswith("ProjectCacheLocator ") and str(jit_cache.cache_dir()) in ours
+    assert not theirs.startswith("ProjectCacheLocator") and str(tmp_path) in theirs
+    assert process == "'' None"
