@@ -42,10 +42,14 @@ def test_the_generic_name_controllers_is_not_importable_from_elsewhere():
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
-    """The project built as a wheel (pip wheel --no-deps)."""
+    """The project built as a wheel from the local tree, without the package index.
+
+    ``--no-build-isolation`` builds with the setuptools installed here (the ``test`` extra
+    brings one new enough), ``--no-index`` keeps pip from asking any index for anything.
+    """
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
-                   check=True, capture_output=True)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
+                    "-q", "-w", str(out), str(ROOT)], check=True, capture_output=True)
     (whl,) = out.glob("*.whl")
     return whl
 
