@@ -231,7 +231,7 @@ def test_the_shipped_hexagon_case1_is_stopped_by_a_contact_exactly_when_its_hull
     # the hulls never touch, the two runs are identical and ok. Where they do (the start
     # positions are 0.87 m apart and followers cross paths), the run with contacts
     # stops with a collision and is identical to the other up to it.
-    sc = dataclasses.replace(load_scenario(SCENARIOS / "hexagon_case1.toml"), duration=2.0)
+    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=2.0)
     (on, rep_on), (off, rep_off) = [_fly(sc, contacts) for contacts in (True, False)]
     assert off.ok, off.extra.get("reason")
     if rep_off["min_hull_separation"] > 0.0:

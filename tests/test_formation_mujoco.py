@@ -6,7 +6,6 @@ verdict's smallest feasible T_p over the start envelope, README), not from these
 flights; the tests pin that the verdict and the flight agree.
 """
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -80,8 +79,7 @@ def test_without_collision_avoidance_the_verdict_never_says_feasible():
     # hexagon_unfiltered's followers do collide.
     from ptf_mujoco.runner import make_plant, run_controller
 
-    sc = load_scenario(SCENARIOS / "hexagon_unfiltered.toml")
-    sc = dataclasses.replace(sc, duration=1.0)
+    sc = load_scenario(SCENARIOS / "hexagon_unfiltered.toml", duration=1.0)
     run = run_controller(sc, sc.controllers[0], make_plant(sc))
     f = run.extra["feasibility"]
     assert f["collision_avoidance"] is False and f["feasible"] is False
@@ -108,8 +106,7 @@ def test_case2_at_two_seconds_is_reported_infeasible():
 def test_tp_below_the_reach_time_is_reported_infeasible_before_the_flight():
     from ptf_mujoco.runner import make_plant, run_controller
 
-    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", overrides={"tp": 1.0})
-    sc = dataclasses.replace(sc, duration=0.2)
+    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", overrides={"tp": 1.0}, duration=0.2)
     plant = make_plant(sc)
     seen = []
     run_controller(sc, sc.controllers[0], plant, before_flight=lambda spec, v: seen.append((plant.t, v)))
@@ -145,8 +142,7 @@ def test_followers_use_vehicle_extras_and_never_touch():
 
 
 def test_same_seed_gives_an_identical_summary():
-    sc = load_scenario(SCENARIOS / "hexagon_wind.toml")
-    sc = dataclasses.replace(sc, duration=2.0)
+    sc = load_scenario(SCENARIOS / "hexagon_wind.toml", duration=2.0)
     a = [r.summary() for r in run_scenario(sc)]
     b = [r.summary() for r in run_scenario(sc)]
     assert json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)

@@ -147,7 +147,7 @@ PAPER = ("paper_example1_case1", "paper_example1_case2", "paper_example2", "pape
 def test_paper_examples_shortened_fly_the_same_as_the_python_loop(name, monkeypatch):
     # 50 ms: 5000 steps at 10 us, through the PTF laws' transient (settled at 10-20 ms,
     # README) into the sgn chattering, and the first part of (33), (34) and linear consensus
-    sc = dataclasses.replace(load_scenario(SCENARIOS / f"{name}.toml"), duration=0.05)
+    sc = load_scenario(SCENARIOS / f"{name}.toml", duration=0.05)
     for spec in sc.controllers:
         a, b = _compiled(sc, spec), _python(sc, spec, monkeypatch)
         _assert_same_run(sc, a, b)
@@ -155,7 +155,7 @@ def test_paper_examples_shortened_fly_the_same_as_the_python_loop(name, monkeypa
 
 
 def test_run_controller_flies_the_kernel_and_leaves_the_plant_where_the_python_loop_does(monkeypatch):
-    sc = dataclasses.replace(load_scenario(SCENARIOS / "paper_example3.toml"), duration=0.01)
+    sc = load_scenario(SCENARIOS / "paper_example3.toml", duration=0.01)
     spec = sc.controllers[0]
     calls = []
     kernel = kinematic_kernel.fly_steps

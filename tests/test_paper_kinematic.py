@@ -5,7 +5,6 @@ error in a band of width O(c dt) after settling; `sampling_band` bounds it from 
 step size, the topology and the design (see its docstring).
 """
 
-import dataclasses
 from functools import lru_cache
 
 import numpy as np
@@ -152,8 +151,7 @@ class TestExample3:
 
 
 def test_kinematic_plant_is_deterministic():
-    sc = load_scenario(SCENARIOS / "paper_example1_case1.toml")
-    sc = dataclasses.replace(sc, duration=0.2)
+    sc = load_scenario(SCENARIOS / "paper_example1_case1.toml", duration=0.2)
     a = run_controller(sc, sc.controllers[0])
     b = run_controller(sc, sc.controllers[0])
     np.testing.assert_array_equal(a.result.follower_pos, b.result.follower_pos)

@@ -163,7 +163,7 @@ def test_a_failed_json_write_leaves_neither_the_file_nor_a_temporary(tmp_path, m
 
 
 def test_same_seed_gives_bit_identical_trajectories_and_another_seed_does_not():
-    sc = dataclasses.replace(load_scenario(SCENARIOS / "hexagon_wind.toml"), duration=1.0)
+    sc = load_scenario(SCENARIOS / "hexagon_wind.toml", duration=1.0)
     a = run_controller(sc, sc.controllers[0]).result
     b = run_controller(sc, sc.controllers[0]).result
     np.testing.assert_array_equal(a.follower_pos, b.follower_pos)
@@ -179,7 +179,7 @@ FAULT_T = 14.0  # every fault scenario injects at t = 14 s, after T_p = 7 s
 @lru_cache(maxsize=None)
 def flight(name):
     path = SCENARIOS / (f"{name}.toml" if name == "hexagon_case1" else f"faults/{name}.toml")
-    sc = dataclasses.replace(load_scenario(path), duration=18.0)
+    sc = load_scenario(path, duration=18.0)
     return sc, run_scenario(sc)[0]
 
 
