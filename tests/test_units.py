@@ -90,7 +90,6 @@ def test_compute_metrics_takes_max_and_rms_over_the_window_from_tp_including_the
     assert m.max_error_after_tp == pytest.approx(2.0, rel=ROUND)
     # sqrt((1 + 0 + 0 + 4 + 0.25 + 0) / 6)
     assert m.rms_error_after_tp == pytest.approx(math.sqrt(5.25 / 6), rel=ROUND)
-    assert m.energy == 12.5  # passed through untouched
     assert m.final_error == pytest.approx(0.5, rel=ROUND)
     # e(t) = 5, 2, 1, 2, 0.5: last above 0.6 at t = 1.5 -> settles at 2.0
     assert m.settling_time == 2.0
@@ -514,3 +513,21 @@ def test_sinusoid_derivative_matches_the_hand_value_and_is_zero_on_a_zero_freque
     assert d.shape == (7, 3)
     np.testing.assert_array_equal(d[:, 0], 0.0)
     np.testing.assert_allclose(d[:, 2], 4.0 * (np.cos(4.0 * ts) - np.sin(4.0 * ts)), rtol=ROUND, atol=ROUND)
+
+
+def test_the_runs_energy_is_the_mean_over_followers_of_the_integral_of_the_squared_command():
+    # energy = (1/N) sum_i int |u_i|^2 dt, summed over the law's steps (zero-order hold):
+    # a law that commands u_i = (i, 2) [m/s] to follower i = 1..6 for 0.01 s gives
+    # (1/6) sum_i (i^2 + 4) * 0.01 = (91/6 + 4) * 0.01 m^2/s, to the rounding of 1000 sums
+    import ptf_mujoco as ptf
+
+    sc = ptf.load_scenario("paper_example1_case1", duration=0.01)
+
+    class Constant:
+        topology = sc.topology
+
+        def __call__(self, t, p_bar, p0):
+            return np.column_stack([np.arange(1.0, 7.0), np.full(6, 2.0)])
+
+    r = ptf.fly(sc, Constant())
+    assert r.summary["energy"] == pytest.approx((91.0 / 6.0 + 4.0) * 0.01, rel=1e-12)
