@@ -175,11 +175,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rounds, seconds = (8, 2.0) if args.quick else (args.rounds, args.seconds)
 
-    from ptf_mujoco.runner import flown_for, make_plant
+    from ptf_mujoco.runner import VehicleEnvelope, flown_for, make_plant
     from ptf_mujoco.scenario import load_scenario
 
     sc = load_scenario(str(ROOT / "scenarios" / "hexagon_case1.toml"))
-    fl = flown_for(sc, sc.controllers[0], make_plant(sc))
+    fl = flown_for(sc, sc.controllers[0], VehicleEnvelope.of(sc, make_plant(sc)))
     ptf, tr = fl.law, fl.tracker
     dt = float(sc.mujoco.outer_dt)
     h_max = tr.h_max

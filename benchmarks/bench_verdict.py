@@ -38,14 +38,15 @@ def printed(x) -> str:
 
 def verdict(scenario, plant, *, numpy: bool) -> tuple[dict, float]:
     """The verdict of the scenario's first controller, and its wall time [s]."""
-    from ptf_mujoco.feasibility import feasibility_report
+    from ptf_mujoco.feasibility import VehicleEnvelope, feasibility_report
 
     if numpy:
         os.environ["PTF_MUJOCO_NO_JIT"] = "1"
     try:
         spec = scenario.controllers[0]
         t0 = time.perf_counter()
-        d = feasibility_report(scenario, spec, plant, spec.tp if spec.tp is not None else scenario.tp)
+        d = feasibility_report(scenario, spec, VehicleEnvelope.of(scenario, plant),
+                               spec.tp if spec.tp is not None else scenario.tp)
         return d, time.perf_counter() - t0
     finally:
         os.environ.pop("PTF_MUJOCO_NO_JIT", None)

@@ -188,18 +188,51 @@ SLOW_LAG = 2.0
 BRACKETS = (1.0, SLOW_LAG)
 
 
-def flown_for(scenario, spec, plant, *, tp: float | None = None):
-    """A fresh :class:`~ptf_mujoco.realise.Flown` for this spec on this plant (``tp`` replaces the spec's T_p)."""
+@dataclass(frozen=True)
+class VehicleEnvelope:
+    """What the verdict and the realisation of a law need to know of the vehicles.
+
+    Attributes
+    ----------
+    dt : float
+        The law's period [s].
+    speed_max, vspeed_max : float
+        Horizontal and vertical speed limits [m/s] (inf on the kinematic plant).
+    accel_max : float or None
+        Largest horizontal acceleration g tan(tilt_max) [m/s^2] (None: no vehicle).
+    design : InnerLoopDesign or None
+        The inner loop (None: the command is the velocity itself).
+    """
+
+    dt: float
+    speed_max: float
+    vspeed_max: float
+    accel_max: float | None
+    design: object | None
+
+    @classmethod
+    def of(cls, scenario, plant) -> "VehicleEnvelope":
+        """The envelope of a scenario's vehicles as ``plant`` flies them."""
+        mj = scenario.mujoco
+        if mj is None:
+            return cls(plant.dt, math.inf, math.inf, None, plant.design)
+        return cls(plant.dt, mj.speed_max, mj.vspeed_max, plant.params.gravity * math.tan(mj.tilt_max),
+                   plant.design)
+
+    @property
+    def inner_bandwidth(self) -> float | None:
+        """The velocity loop's -3 dB bandwidth [rad/s] (None without an inner loop)."""
+        return None if self.design is None else float(self.design.loops["vel_xy"].bandwidth)
+
+
+def flown_for(scenario, spec, envelope: VehicleEnvelope, *, tp: float | None = None):
+    """A fresh :class:`~ptf_mujoco.realise.Flown` for this spec on these vehicles (``tp`` replaces the spec's T_p)."""
     from .realise import build_flown
 
     if tp is not None and spec.kind == "ptf":
         spec = dataclasses.replace(spec, tp=tp)
-    design = plant.design
-    inner_bw = None if design is None else float(design.loops["vel_xy"].bandwidth)
-    accel = None
-    if scenario.mujoco is not None:
-        accel = plant.params.gravity * math.tan(scenario.mujoco.tilt_max)
-    return build_flown(spec, scenario, dt=plant.dt, inner_bandwidth=inner_bw, accel_max=accel)
+    return build_flown(spec, scenario, dt=envelope.dt, inner_bandwidth=envelope.inner_bandwidth,
+                       accel_max=envelope.accel_max)
 
 
 class Preview:
@@ -212,11 +245,10 @@ class Preview:
     full-horizon :func:`predict_settling` in numpy (the reference).
     """
 
-    def __init__(self, scenario, spec, plant, horizon: float):
-        mj = scenario.mujoco
-        self.scenario, self.spec, self.plant, self.horizon = scenario, spec, plant, horizon
-        self.accel = plant.params.gravity * math.tan(mj.tilt_max)
-        self.dt = mj.outer_dt
+    def __init__(self, scenario, spec, envelope: VehicleEnvelope, horizon: float):
+        self.scenario, self.spec, self.envelope, self.horizon = scenario, spec, envelope, horizon
+        self.accel = envelope.accel_max
+        self.dt = envelope.dt
         self.n_steps = int(round(horizon / self.dt))
         self._tables = None
         self.backend = "numpy"  # of the last call
@@ -227,28 +259,28 @@ class Preview:
 
     def settling(self, tp: float | None) -> tuple[float, ...]:
         """Predicted settling time [s] of each bracket of :data:`BRACKETS` for this T_p."""
-        flown = flown_for(self.scenario, self.spec, self.plant, tp=tp)
+        flown = flown_for(self.scenario, self.spec, self.envelope, tp=tp)
         compiled = _compiled_spec(flown)
         if compiled is None:
             self.backend, self.periods = "numpy", self.n_steps + 1
-            return tuple(self._numpy(flown if i == 0 else flown_for(self.scenario, self.spec, self.plant, tp=tp), s)
+            return tuple(self._numpy(flown if i == 0 else flown_for(self.scenario, self.spec, self.envelope, tp=tp), s)
                          for i, s in enumerate(BRACKETS))
         self.backend = "numba"
         return self._compiled(flown, compiled)
 
     def _numpy(self, flown, lag_scale: float) -> float:
-        sc, mj = self.scenario, self.scenario.mujoco
+        sc, env = self.scenario, self.envelope
         return predict_settling(
             flown, offsets=sc.offsets, follower_positions=sc.follower_positions, leader_path=self.path,
-            leader_velocity=sc.leader_velocity, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
-            accel_max=self.accel, inner=self.plant.design, settle_tol=sc.settle_tol, horizon=self.horizon,
+            leader_velocity=sc.leader_velocity, speed_max=env.speed_max, vspeed_max=env.vspeed_max,
+            accel_max=self.accel, inner=self.envelope.design, settle_tol=sc.settle_tol, horizon=self.horizon,
             dt=self.dt, lag_scale=lag_scale,
         )
 
     def _compiled(self, flown, compiled) -> tuple[float, ...]:
         from .preview_kernel import QUIET_FRACTION, preview_brackets, quiet_window
 
-        sc, mj, inner = self.scenario, self.scenario.mujoco, self.plant.design
+        sc, env, inner = self.scenario, self.envelope, self.envelope.design
         if self._tables is None:
             t = np.arange(self.n_steps + 1) * self.dt
             self._tables = (np.ascontiguousarray(self.path(t), dtype=float),
@@ -269,7 +301,7 @@ class Preview:
             -1.0 if tracker.leader_bandwidth is None else tracker.leader_bandwidth,
             cfg is not None, np.zeros(1) if cfg is None else cfg,
             np.ascontiguousarray(sc.follower_positions, dtype=float), np.ascontiguousarray(sc.offsets, dtype=float),
-            p0, v0, self.dt, mj.speed_max, mj.vspeed_max, self.accel,
+            p0, v0, self.dt, env.speed_max, env.vspeed_max, self.accel,
             np.asarray(inner.vel_kp, dtype=float), np.asarray(inner.vel_ki, dtype=float), att, 1,
             sc.settle_tol, QUIET_FRACTION * sc.settle_tol, quiet_steps, settle,
         )
@@ -290,8 +322,10 @@ def _compiled_spec(flown):
     return kind, lp, cfg, slope0 * flown.law.topology.slowest_mode
 
 
-def feasibility_report(scenario, spec, plant, tp: float | None, *, min_feasible_tp: bool = True) -> dict:
-    """Can these vehicles reach the formation by T_p from these initial states?
+def feasibility_report(scenario, spec, envelope: VehicleEnvelope, tp: float | None, *,
+                       min_feasible_tp: bool = True) -> dict:
+    """Can these vehicles (``envelope``: :meth:`VehicleEnvelope.of` the plant) reach the formation by T_p
+    from these initial states?
 
     Two conditions, both checked before the vehicles fly:
 
@@ -311,14 +345,12 @@ def feasibility_report(scenario, spec, plant, tp: float | None, *, min_feasible_
     own preview, flown only with ``min_feasible_tp=True`` (otherwise the entry is None).
     ``preview_backend`` says which preview ran ("numba" or "numpy").
     """
-    mj = scenario.mujoco
-    accel = plant.params.gravity * math.tan(mj.tilt_max)
     horizon = max(scenario.duration, tp or 0.0)
-    preview = Preview(scenario, spec, plant, horizon)
+    preview = Preview(scenario, spec, envelope, horizon)
     reach = check_feasibility(
         tp=tp if tp is not None else scenario.duration, follower_positions=scenario.follower_positions,
-        offsets=scenario.offsets, leader_path=preview.path, speed_max=mj.speed_max, vspeed_max=mj.vspeed_max,
-        accel_max=accel, horizon=horizon,
+        offsets=scenario.offsets, leader_path=preview.path, speed_max=envelope.speed_max,
+        vspeed_max=envelope.vspeed_max, accel_max=envelope.accel_max, horizon=horizon,
     )
     # The preview has no contacts: only the safety filter keeps the flown vehicles apart.
     # Without it two thirds of the envelope's starts end in a collision that the preview

@@ -19,7 +19,13 @@ from .metrics import (
     min_separation,
     power_summary,
 )
-from .feasibility import FEASIBILITY_MARGIN, SLOW_LAG, feasibility_report, flown_for  # noqa: F401 (re-exported)
+from .feasibility import (  # noqa: F401 (FEASIBILITY_MARGIN, SLOW_LAG re-exported)
+    FEASIBILITY_MARGIN,
+    SLOW_LAG,
+    VehicleEnvelope,
+    feasibility_report,
+    flown_for,
+)
 from .plants import KinematicPlant, Plant
 from .realise import Flown, LawError
 from .result import RunResult
@@ -155,12 +161,13 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
         if (compiled := run_compiled(scenario, spec, plant)) is not None:
             return compiled
     plant = plant if plant is not None else make_plant(scenario)
-    flown = flown_for(scenario, spec, plant)
+    envelope = VehicleEnvelope.of(scenario, plant)
+    flown = flown_for(scenario, spec, envelope)
     tp = spec.tp if spec.tp is not None else scenario.tp
     verdict = None
     if scenario.plant == "mujoco":
         try:
-            verdict = feasibility_report(scenario, spec, plant, tp, min_feasible_tp=min_feasible_tp)
+            verdict = feasibility_report(scenario, spec, envelope, tp, min_feasible_tp=min_feasible_tp)
         except LawError as exc:  # a user law that breaks in the preview: no verdict; the flight decides
             verdict = {"feasible": False, "reach_time": None, "predicted_settling": None,
                        "preview_error": str(exc)}

@@ -92,12 +92,12 @@ def test_case2_at_two_seconds_is_reported_infeasible():
     # case 2 starts ~7 m from its slots: at 6 m/s and g tan(35 deg) of acceleration no
     # vehicle gets there in 2 s, whatever the law; the verdict at T_p = 2 s says so, and
     # its smallest feasible T_p is no earlier than the reach time
-    from ptf_mujoco.feasibility import feasibility_report
+    from ptf_mujoco.feasibility import VehicleEnvelope, feasibility_report
     from ptf_mujoco.runner import make_plant
 
     sc = load_scenario(SCENARIOS / "hexagon_case2.toml", overrides={"tp": 2.0})
     spec = sc.controllers[0]
-    v = feasibility_report(sc, spec, make_plant(sc), 2.0)
+    v = feasibility_report(sc, spec, VehicleEnvelope.of(sc, make_plant(sc)), 2.0)
     assert spec.tp == 2.0 and v["tp"] == 2.0
     assert v["reach_time"] > 2.0 and v["feasible"] is False
     assert v["min_feasible_tp"] >= v["reach_time"]
