@@ -298,7 +298,6 @@ def main(argv: list[str] | None = None) -> int:
             record_run(r.result, Path(tmp.name) / f"trace{i}.rrd", edges=edges,
                        slot_offsets=scenario.offsets)
 
-    labels = ("bare physics", "whole warm run", "loop + recording")
     fns = (bare_physics(scenario), loop, loop_rec)
     times: list[list[float]] = [[], [], []]
     for _ in range(args.repeats):

@@ -9,7 +9,7 @@ followers' reference states over each law period in Euler substeps; on the hexag
 graph a 10 ms period takes 36-43 of them (h_max = 0.28 ms). Two graphs:
 
 * **hexagon_case1**: the scenario's graph, PTF law (sign tanh), h_max and law period,
-  built as the flight builds them (``runner.flown_for``);
+  built as the flight builds them (``feasibility.flown_for``);
 * **ring24**: 24 followers on a ring, each hearing both neighbours, follower 1 the
   leader, with hexagon_case1's law constants and h_max.
 
@@ -175,7 +175,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rounds, seconds = (8, 2.0) if args.quick else (args.rounds, args.seconds)
 
-    from ptf_mujoco.runner import VehicleEnvelope, flown_for, make_plant
+    from ptf_mujoco.feasibility import VehicleEnvelope, flown_for
+    from ptf_mujoco.runner import make_plant
     from ptf_mujoco.scenario import load_scenario
 
     sc = load_scenario(str(ROOT / "scenarios" / "hexagon_case1.toml"))

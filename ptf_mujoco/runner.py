@@ -19,13 +19,7 @@ from .metrics import (
     min_separation,
     power_summary,
 )
-from .feasibility import (  # noqa: F401 (FEASIBILITY_MARGIN, SLOW_LAG re-exported)
-    FEASIBILITY_MARGIN,
-    SLOW_LAG,
-    VehicleEnvelope,
-    feasibility_report,
-    flown_for,
-)
+from .feasibility import VehicleEnvelope, feasibility_report, flown_for
 from .plants import KinematicPlant, Plant
 from .realise import Flown, LawError
 from .result import RunResult
