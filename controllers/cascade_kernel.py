@@ -279,6 +279,20 @@ def _mix_limit(lim, base, d, lo, hi):  # pragma: no cover - compiled
     return lim
 
 
+
+@njit(cache=True, inline="always")
+def _mix_scale(b0, b1, b2, b3, d0, d1, d2, d3, lo, hi):  # pragma: no cover - compiled
+    """The largest s in [0, 1] keeping every rotor's b + s d within [lo, hi]: 1 where every
+    rotor is certainly clear (:func:`_mix_clear`), else the smallest :func:`_mix_limit`."""
+    if (_mix_clear(b0, d0, lo, hi) and _mix_clear(b1, d1, lo, hi)
+            and _mix_clear(b2, d2, lo, hi) and _mix_clear(b3, d3, lo, hi)):
+        return 1.0
+    lim = _mix_limit(np.inf, b0, d0, lo, hi)
+    lim = _mix_limit(lim, b1, d1, lo, hi)
+    lim = _mix_limit(lim, b2, d2, lo, hi)
+    lim = _mix_limit(lim, b3, d3, lo, hi)
+    return _clip(lim, 0.0, 1.0)
+
 @njit(cache=True, inline="always")
 def _mix_clear(base, d, lo, hi):  # pragma: no cover - compiled
     """True when the full step ``base + d`` certainly stays inside ``[lo, hi]`` (no division).
@@ -517,14 +531,7 @@ def control_core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, inte
         d1 = tq0 * cx1 + tq1 * cy1
         d2 = tq0 * cx2 + tq1 * cy2
         d3 = tq0 * cx3 + tq1 * cy3
-        s_rp = 1.0
-        if not (_mix_clear(base0, d0, lo, hi) and _mix_clear(base1, d1, lo, hi)
-                and _mix_clear(base2, d2, lo, hi) and _mix_clear(base3, d3, lo, hi)):
-            lim = _mix_limit(np.inf, base0, d0, lo, hi)
-            lim = _mix_limit(lim, base1, d1, lo, hi)
-            lim = _mix_limit(lim, base2, d2, lo, hi)
-            lim = _mix_limit(lim, base3, d3, lo, hi)
-            s_rp = _clip(lim, 0.0, 1.0)
+        s_rp = _mix_scale(base0, base1, base2, base3, d0, d1, d2, d3, lo, hi)
         base0 = base0 + s_rp * d0
         base1 = base1 + s_rp * d1
         base2 = base2 + s_rp * d2
@@ -533,14 +540,7 @@ def control_core(par, kv, qpos, qvel, cmd, vel_ref, acc_ff, est, flags, dt, inte
         dy1 = tq2 * cz1
         dy2 = tq2 * cz2
         dy3 = tq2 * cz3
-        s_y = 1.0
-        if not (_mix_clear(base0, dy0, lo, hi) and _mix_clear(base1, dy1, lo, hi)
-                and _mix_clear(base2, dy2, lo, hi) and _mix_clear(base3, dy3, lo, hi)):
-            lim = _mix_limit(np.inf, base0, dy0, lo, hi)
-            lim = _mix_limit(lim, base1, dy1, lo, hi)
-            lim = _mix_limit(lim, base2, dy2, lo, hi)
-            lim = _mix_limit(lim, base3, dy3, lo, hi)
-            s_y = _clip(lim, 0.0, 1.0)
+        s_y = _mix_scale(base0, base1, base2, base3, dy0, dy1, dy2, dy3, lo, hi)
         t0 = _clip(base0 + s_y * dy0, lo, hi)
         t1 = _clip(base1 + s_y * dy1, lo, hi)
         t2 = _clip(base2 + s_y * dy2, lo, hi)

@@ -173,6 +173,15 @@ def _random_topology(rng: np.random.Generator, n: int) -> Topology:
     Followers join in a random order, each receiving from the leader or from one who
     joined before it (the tree); a quarter of the other links are added on top.
     """
+    return Topology(*_random_links(rng, n, 0.25))
+
+
+def _random_links(rng: np.random.Generator, n: int, density: float) -> tuple[np.ndarray, np.ndarray]:
+    """Adjacency a (n, n) and leader links b (n,) of a random weighted digraph with a spanning tree.
+
+    Followers join in a random order, each receiving from the leader or from one who joined
+    before it; ``density`` is the chance of each further link (0: the tree, 1: complete).
+    """
     order = rng.permutation(n)
     a = np.zeros((n, n))
     b = np.zeros(n)
@@ -183,10 +192,10 @@ def _random_topology(rng: np.random.Generator, n: int) -> Topology:
             b[order[k]] = rng.uniform(0.5, 2.0)
         else:
             a[order[k], order[parent]] = rng.uniform(0.5, 2.0)
-    extra = rng.random((n, n)) < 0.25
+    extra = rng.random((n, n)) < density
     np.fill_diagonal(extra, False)
     a[extra] = rng.uniform(0.2, 2.0, int(extra.sum()))
-    return Topology(a, b)
+    return a, b
 
 
 def _compilable_laws(topo: Topology, dt: float) -> dict:
@@ -505,19 +514,7 @@ def _random_h(rng: np.random.Generator, n: int, density: float) -> tuple[np.ndar
     Followers join in a random order, each receiving from the leader or from one who joined
     before it; ``density`` is the chance of each further link (0: the tree, 1: complete).
     """
-    order = rng.permutation(n)
-    a = np.zeros((n, n))
-    b = np.zeros(n)
-    b[order[0]] = rng.uniform(0.5, 2.0)
-    for k in range(1, n):
-        parent = int(rng.integers(-1, k))  # -1: the leader
-        if parent < 0:
-            b[order[k]] = rng.uniform(0.5, 2.0)
-        else:
-            a[order[k], order[parent]] = rng.uniform(0.5, 2.0)
-    extra = rng.random((n, n)) < density
-    np.fill_diagonal(extra, False)
-    a[extra] = rng.uniform(0.2, 2.0, int(extra.sum()))
+    a, b = _random_links(rng, n, density)
     return np.diag(a.sum(axis=1) + b) - a, b
 
 
