@@ -139,7 +139,7 @@ def predict_settling(
     kp = np.asarray(inner.vel_kp, dtype=float)
     ki = np.asarray(inner.vel_ki, dtype=float)
     h = dt / substeps
-    att = -np.expm1(-min(inner.loops["roll"].bandwidth, inner.loops["pitch"].bandwidth) * h / lag_scale)
+    att = -np.expm1(-inner.attitude_bandwidth * h / lag_scale)
     law = flown.law
     flown.reset(p - offsets)
     sq = np.empty(n_steps + 1)  # max_i |xi_i|^2; the square root is taken once at the end
@@ -288,8 +288,7 @@ class Preview:
         kind, lp, cfg, rate = compiled
         tracker = flown.tracker
         h = self.dt  # one envelope step per law period, as predict_settling's default
-        bw = min(inner.loops["roll"].bandwidth, inner.loops["pitch"].bandwidth)
-        att = np.array([-np.expm1(-bw * h / s) for s in BRACKETS])
+        att = np.array([-np.expm1(-inner.attitude_bandwidth * h / s) for s in BRACKETS])
         window = quiet_window(tracker.track_gain, rate)
         quiet_steps = int(math.ceil(window / self.dt)) if math.isfinite(window) else self.n_steps + 2
         topo = flown.law.topology

@@ -41,7 +41,7 @@ from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescr
 from ptf_controllers.jit_cache import configure as _configure_cache
 from ptf_controllers.ptf import PTFLaw
 
-from .plants import KinematicPlant, divergence_error
+from .plants import KinematicPlant, command_not_finite, divergence_error
 
 _configure_cache()  # the on-disk cache goes to a user folder (jit_cache), before any @njit
 
@@ -337,7 +337,7 @@ def run_compiled(scenario, spec, plant=None):
         float(dt), n_steps, stride, t_s, lead_s, lead_v, pos_s, u_s)
     failure = None
     if status == COMMAND_NOT_FINITE:
-        failure = f"follower{bad + 1}: the law's command is not finite at t = {k_end * dt:.6g} s"
+        failure = command_not_finite(bad + 1, k_end * dt)
         steps = k_end
     elif status == POSITION_NOT_FINITE:
         steps = k_end + 1

@@ -140,3 +140,8 @@ def divergence_error(follower: int, t: float) -> SimulationError:
     """The error of a run whose follower ``follower`` (1-based) left the floats at time t [s]."""
     return SimulationError(f"follower{follower}: position is not finite at t = {t:.6g} s "
                            f"(the integration diverged; try a smaller dt)")
+
+
+def command_not_finite(follower: int, t: float) -> str:
+    """The failure of a run whose law gave follower ``follower`` (1-based) a non-finite command at t [s]."""
+    return f"follower{follower}: the law's command is not finite at t = {t:.6g} s"

@@ -261,9 +261,7 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
         flown.flown["safety"] = {"mode": "none"}
     flown.kernel = _command_kernel(flown)
     if flown.kernel is not None:
-        flown._offsets_c = np.ascontiguousarray(np.broadcast_to(
-            scenario.offsets if flown.offsets is None else flown.offsets,
-            (scenario.n_followers, scenario.dimension)), dtype=float)
+        flown._offsets_c = np.ascontiguousarray(scenario.offsets, dtype=float)
         flown._cfg = np.zeros(1) if flown.kernel[2] is None else flown.kernel[2]
     return flown
 

@@ -20,7 +20,7 @@ from .metrics import (
     power_summary,
 )
 from .feasibility import VehicleEnvelope, feasibility_report, flown_for
-from .plants import KinematicPlant, Plant
+from .plants import KinematicPlant, Plant, command_not_finite
 from .realise import Flown, LawError
 from .result import RunResult
 from .scenario import ControllerSpec, Scenario
@@ -119,6 +119,16 @@ class _LawSchedule:
         return {"link_drops": out}
 
 
+def _first_not_finite(u: np.ndarray) -> int:
+    """The first follower (1-based) whose command row is not finite."""
+    return int(np.flatnonzero(~np.isfinite(u).all(axis=1))[0]) + 1
+
+
+def _collision_of(exc: SimulationError) -> dict | None:
+    """The two vehicles and the time of a collision error (None for another failure)."""
+    return getattr(exc, "vehicles", None) and {"vehicles": list(exc.vehicles), "t": exc.t}
+
+
 def _segment_samples(extras: dict, n_samples: int, plant, t_s, lead_s, lead_v, pos_s, vel_s, u_s) -> dict:
     """The run's sample arrays by name, for :mod:`ptf_mujoco.flight_kernel`; the plant's extras created here.
 
@@ -210,6 +220,13 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
             store(j, sample_extras())
         j += 1
 
+    def keep_failed_state(t: float, u: np.ndarray) -> None:
+        """A sample of the state that tripped a check at time t, when it is still a number."""
+        if j < n_samples and np.isfinite(plant.follower_positions).all() and np.isfinite(plant.leader_position).all():
+            take_sample(t, u)
+            if interval_extras is not None:
+                store(j - 1, interval_extras())
+
     leader_acc = flown.uses_leader_acceleration
     measured = measure.noise or measure.delay
     segments = None
@@ -233,21 +250,14 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
             if reason == DONE:
                 break
             if reason == NOT_FINITE:
-                u, t = u_s[j - 1], k * dt
-                bad = int(np.flatnonzero(~np.isfinite(u).all(axis=1))[0]) + 1
-                failure = f"follower{bad}: the law's command is not finite at t = {t:.6g} s"
+                failure = command_not_finite(_first_not_finite(u_s[j - 1]), k * dt)
                 break
             if reason == BOOK:  # period k - 1 was flown; Python finishes its book-keeping
-                u = u_s[j - 1]
                 try:
                     plant._book(code)
                 except SimulationError as exc:
-                    failure = str(exc)
-                    collision = getattr(exc, "vehicles", None) and {"vehicles": list(exc.vehicles), "t": exc.t}
-                    if (j < n_samples and np.isfinite(plant.follower_positions).all()
-                            and np.isfinite(plant.leader_position).all()):
-                        take_sample(k * dt, u)
-                        store(j - 1, interval_extras())
+                    failure, collision = str(exc), _collision_of(exc)
+                    keep_failed_state(k * dt, u_s[j - 1])
                     break
                 continue
             # TABLE: the plan's table ends within period k, which flies below
@@ -277,8 +287,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
             break
         uu = float(np.vdot(u, u))  # finite iff every entry is (or finite entries overflow it)
         if not math.isfinite(uu) and not np.isfinite(u).all():
-            bad = int(np.flatnonzero(~np.isfinite(u).all(axis=1))[0]) + 1
-            failure = f"follower{bad}: the law's command is not finite at t = {t:.6g} s"
+            failure = command_not_finite(_first_not_finite(u), t)
             break
         energy += uu
         try:
@@ -287,16 +296,11 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
             else:
                 plant.step(u, acc_ff)
         except SimulationError as exc:
-            failure = str(exc)
-            collision = getattr(exc, "vehicles", None) and {"vehicles": list(exc.vehicles), "t": exc.t}
+            failure, collision = str(exc), _collision_of(exc)
         if interval_extras is not None and (sampled or failure is not None):
             store(j - 1, interval_extras())  # what happened over the interval that starts at sample j - 1
         if failure is not None:
-            # keep the state that tripped the check, when it is still a number
-            if j < n_samples and np.isfinite(plant.follower_positions).all() and np.isfinite(plant.leader_position).all():
-                take_sample((k + 1) * dt, u)
-                if interval_extras is not None:
-                    store(j - 1, interval_extras())
+            keep_failed_state((k + 1) * dt, u)
             break
         k += 1
     if interval_extras is not None and j >= 2 and failure is None:
