@@ -7,6 +7,7 @@ about 0.25 s a run) and, once, two 1-s MuJoCo runs.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, SWEEPS, start_cli, write_toml
+from conftest import ROOT, SCENARIOS, SWEEPS, start_cli, write_toml
 
 from ptf_mujoco.sweep import run as sw
 from ptf_mujoco.sweep import stats
@@ -144,6 +145,33 @@ BAD = {
         "leader_links = [1,0,0,0,0,0]\n", "graphs.cut", "follower"),
     "duration off the sample grid": ("samples = 2\nduration = 1.00005\n" + GOOD_STARTS, "duration", "multiple"),
     "tp out of range": ("samples = 2\n" + GOOD_STARTS + "[vary]\ntp = [0.0]\n", "vary.tp", "range"),
+    # vary.sensing: each entry checked as a scenario's [sensing] table, the error naming the entry
+    "sensing not a list": ("samples = 2\n" + GOOD_STARTS + "[vary]\nsensing = \"mocap\"\n", "vary.sensing",
+                           "list of [sensing] tables"),
+    "sensing entry not a table": ("samples = 2\n" + GOOD_STARTS + "[vary]\nsensing = [3]\n", "vary.sensing[0]",
+                                  "must be a table"),
+    "sensing negative noise": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\npreset = \"ideal\"\n"
+                               "[[vary.sensing]]\npreset = \"ideal\"\nposition_noise = -0.01\n",
+                               "vary.sensing[1].position_noise", "(valid: a number >= 0)"),
+    "sensing latency beyond the duration": ("samples = 2\nduration = 2.0\n" + GOOD_STARTS +
+                                            "[[vary.sensing]]\nlatency = 3.0\n", "vary.sensing[0].latency",
+                                            "(valid: a number >= 0 and <= 2)"),
+    "sensing loss of every sample": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\nloss = 1.0\n",
+                                     "vary.sensing[0].loss", "(valid: a number >= 0 and < 1)"),
+    "sensing unknown key": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\npositon_noise = 0.01\n",
+                            "vary.sensing[0].positon_noise", "did you mean 'position_noise'"),
+    "sensing unknown preset": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\npreset = \"rkt\"\n",
+                               "vary.sensing[0].preset", "did you mean 'rtk'"),
+    "sensing on a kinematic base": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\npreset = \"mocap\"\n",
+                                    "vary.sensing[0]", "plant = 'mujoco'"),
+    "sensing twice the same": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\npreset = \"ideal\"\n"
+                               "[[vary.sensing]]\nposition_noise = 0.0\n", "vary.sensing[1]",
+                               "vary.sensing[0]'s"),
+    "sensing label twice": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\nlabel = \"a\"\n"
+                            "[[vary.sensing]]\nlabel = \"a\"\nlatency = 0.0\n", "vary.sensing[1].label",
+                            "distinct labels"),
+    "sensing label not a name": ("samples = 2\n" + GOOD_STARTS + "[[vary.sensing]]\nlabel = \"a b\"\n",
+                                 "vary.sensing[0].label", "cannot name a group"),
 }
 
 
@@ -191,6 +219,74 @@ def test_quantiles_keep_never():
     assert q == {"p50": 2.0, "p90": math.inf, "p99": math.inf, "max": math.inf}
 
 
+#: A sensing sweep on the hexagon: the sensors of the groups, as the file gives them.
+SENSING_SWEEP = """
+name = "sensing_cells"
+samples = 2
+seed = 3
+duration = 1.0
+[starts]
+around = "slots"
+horizontal_radius = 1.0
+altitude = 0.5
+min_spacing = 1.0
+[[vary.sensing]]
+preset = "ideal"
+[[vary.sensing]]
+preset = "rtk"
+position_noise = 0.04
+latency = 0.1
+[[vary.sensing]]
+preset = "mocap"
+rate = 50.0
+label = "slow_mocap"
+[[vary.sensing]]
+preset = "uwb"
+loss = 0.2
+imu_noise = 0.1
+"""
+
+
+def _sensing_sweep(folder: Path, base: str = "hexagon_case1.toml", text: str = SENSING_SWEEP) -> Path:
+    return write_toml(folder, f'base = "{SCENARIOS / base}"\n' + text, "sensing_cells.toml")
+
+
+def test_vary_sensing_groups_fly_the_sensor_given(tmp_path):
+    from ptf_mujoco.scenario.spec import SensingSpec
+
+    s = sw.load_sweep(_sensing_sweep(tmp_path))
+    groups = s.plan.groups
+    assert s.varied == ("sensing",) and len(groups) == 4
+    # the sensors expected, typed in from the sweep file above and the presets' figures in
+    # docs/sensing.md (mocap 1 mm / 10 ms / 100 Hz, rtk 2 cm / 50 ms / 10 Hz, uwb 10 cm /
+    # 20 ms / 50 Hz, accelerometer 0.35 m/s^2): not read back from PRESETS
+    expected = [
+        SensingSpec(preset="ideal", position_noise=0.0, latency=0.0, rate=None, loss=0.0, imu_noise=None),
+        SensingSpec(preset="rtk", position_noise=0.04, latency=0.1, rate=10.0, loss=0.0, imu_noise=0.35),
+        SensingSpec(preset="mocap", position_noise=0.001, latency=0.01, rate=50.0, loss=0.0, imu_noise=0.35),
+        SensingSpec(preset="uwb", position_noise=0.1, latency=0.02, rate=50.0, loss=0.2, imu_noise=0.1),
+    ]
+    names = ["ideal/0mm/0ms/100Hz", "rtk/40mm/100ms/10Hz", "slow_mocap", "uwb/100mm/20ms/50Hz/loss0.2/imu0.1"]
+    plain = sw.load_sweep(_sensing_sweep(tmp_path, text=SENSING_SWEEP.split("[[vary.sensing]]")[0]))
+    for g, spec, name in zip(groups, expected, names):
+        assert g.sensing == name and g.sensing_spec == spec
+        for k in range(2):
+            sc = s.plan.scenario(k, g)
+            assert sc.sensing == spec  # exactly the sensor given, every field
+            # everything else is the plain sweep's scenario: the same start, graph and law
+            other = s.plan.scenario_data(k, g)
+            assert other.pop("sensing") == {f: v for f, v in dataclasses.asdict(spec).items()
+                                            if f in SENSING_SWEEP.split("[[vary.sensing]]")[1 + g.index]}
+            assert other == plain.plan.scenario_data(k, plain.plan.groups[0])
+    # the labels and slugs name the cell: noise [mm], latency [ms], rate [Hz]
+    assert groups[1].label(s.varied) == "base tp=7 ptf_vehicle sensing=rtk/40mm/100ms/10Hz"
+    assert groups[2].label(s.varied) == "base tp=7 ptf_vehicle sensing=slow_mocap:mocap/1mm/10ms/50Hz"
+    assert groups[1].slug(s.varied) == "01_base_tp7_ptf_vehicle_sensingrtk-40mm-100ms-10Hz"
+    # a sweep that does not vary the sensor keeps the base's, and its groups' labels do not change
+    assert plain.plan.groups[0].sensing == "base" and plain.plan.groups[0].label(plain.varied) == "base tp=7 ptf_vehicle"
+    assert plain.plan.scenario(0, plain.plan.groups[0]).sensing == expected[0]
+
+
 @pytest.fixture(scope="module")
 def hexagon(tmp_path_factory) -> Path:
     """The tiny MuJoCo sweep (2 runs of 1 s) flown once in this process (one worker)."""
@@ -216,6 +312,34 @@ def test_mujoco_sweep_same_rows_with_two_workers(hexagon, tmp_path):
     assert sw.run_sweep(SWEEPS / "tiny_hexagon.toml", out=out, workers=2, stream=io.StringIO()) == 0
     assert _without_wall(out / "runs.csv") == _without_wall(hexagon / "runs.csv")
     assert _groups(out) == _groups(hexagon)
+
+
+def test_sensing_sweep_runs(hexagon, tmp_path):
+    # tiny_hexagon's starts (the same seed and region) through two sensors: ideal and rtk
+    cells = SENSING_SWEEP.split("[[vary.sensing]]")
+    out = tmp_path / "sens"
+    path = _sensing_sweep(tmp_path, text="[[vary.sensing]]".join(cells[:3]))
+    assert sw.run_sweep(path, out=out, workers=1, stream=io.StringIO()) == 0
+    rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))
+    assert [(r["sample"], r["sensing"]) for r in rows] == [(k, c) for k in "01" for c in ("ideal/0mm/0ms/100Hz",
+                                                                                          "rtk/40mm/100ms/10Hz")]
+    rtk = [r for r in rows if r["sensing"].startswith("rtk")]
+    assert all((r["sensing_noise"], r["sensing_latency"], r["sensing_rate"]) == ("0.04", "0.1", "10.0") for r in rtk)
+    # ideal sensing flies as the base does, bit for bit (docs/sensing.md): its rows are
+    # tiny_hexagon's (the same base, starts and seeds) in every result column
+    base = list(csv.DictReader(io.StringIO((hexagon / "runs.csv").read_text())))
+    results = sw.COLUMNS[sw.COLUMNS.index("status"):sw.COLUMNS.index("wall_s")]
+    ideal = [r for r in rows if r["sensing"].startswith("ideal")]
+    assert [[r[c] for c in results] for r in ideal] == [[r[c] for c in results] for r in base]
+    # the rtk sensor reaches the flight: 4 cm of noise and 100 ms late moves every run
+    assert all(a["min_separation"] != b["min_separation"] for a, b in zip(ideal, rtk))
+    groups = json.loads((out / "sweep.json").read_text())["groups"]
+    assert [g["sensing_spec"]["cell"] for g in groups] == ["0mm/0ms/100Hz", "40mm/100ms/10Hz"]
+    assert groups[1]["sensing_spec"]["position_noise"] == 0.04 and groups[1]["sensing_spec"]["rate"] == 10.0
+    assert groups[1]["worst"]["folder"] == "worst/01_base_tp7_ptf_vehicle_sensingrtk-40mm-100ms-10Hz"
+    for g in groups:
+        w = g["error_within_tol"]
+        assert w["tol"] == 0.10 and w["count"] <= g["runs"] == 2  # hexagon_case1's settle_tol
 
 
 @pytest.mark.parametrize("method", ["fork", "spawn"])

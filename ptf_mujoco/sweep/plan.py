@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import math
@@ -14,6 +15,7 @@ import numpy as np
 
 from ptf_mujoco.base.errors import ScenarioError
 from ptf_mujoco.base.text import fmt
+from ptf_mujoco.scenario.spec import SensingSpec
 from ptf_mujoco.scenario.tomltable import Table, read_toml
 
 #: Draws of one follower's start before an impossible spacing is reported.
@@ -21,7 +23,7 @@ MAX_ATTEMPTS = 2000
 _TOP_KEYS = ("name", "description", "base", "samples", "seed", "duration", "starts", "vary", "graphs",
              "seed_per_start")
 _START_KEYS = ("around", "horizontal_radius", "altitude", "min_spacing")
-_VARY_KEYS = ("tp", "graph", "controllers", "seed", "faults")
+_VARY_KEYS = ("tp", "graph", "controllers", "seed", "faults", "sensing")
 _GRAPH_KEYS = ("laplacian", "adjacency", "leader_links")
 _NAME = re.compile(r"[A-Za-z0-9_.-]+")
 
@@ -39,6 +41,21 @@ def _cell(v) -> str:
     return " ".join(str(v).split())  # one line: a row is one line of the file
 
 
+def sensing_cell(spec: SensingSpec, rate: float) -> str:
+    """A sensor in a few characters: noise [mm], latency [ms] and rate [Hz], e.g.
+    ``20mm/50ms/10Hz``; the loss and the accelerometer noise [m/s^2] where they are not the
+    preset's (``/loss0.3``, ``/imu0.1``, ``/noimu``)."""
+    from ptf_mujoco.scenario.sensing import PRESETS
+
+    text = f"{spec.position_noise * 1e3:.4g}mm/{spec.latency * 1e3:.4g}ms/{rate:.4g}Hz"
+    if spec.loss:
+        text += f"/loss{spec.loss:.4g}"
+    preset = PRESETS.get(spec.preset)
+    if preset is not None and spec.imu_noise != preset.imu_noise:
+        text += "/noimu" if spec.imu_noise is None else f"/imu{spec.imu_noise:.4g}"
+    return text
+
+
 # --------------------------------------------------------------------------- the plan
 @dataclass(frozen=True)
 class Group:
@@ -51,18 +68,28 @@ class Group:
     seed: int
     faults: str  # "base", "none" or the fault file as the sweep file names it
     tp: float | None  # the T_p the run is judged by
+    sensing: str = "base"  # "base" or the name of a vary.sensing entry (its label, or its preset and cell)
+    sensing_spec: SensingSpec | None = None  # the [sensing] the runs fly (the scenario's, resolved)
+    sensing_rate: float | None = None  # its samples per second, a rate of None resolved to the law's [Hz]
 
     def key(self) -> tuple[str, ...]:
         """The group's values as they appear in runs.csv (without the sample)."""
-        return (self.graph, _cell(self.tp), self.controller, _cell(self.seed), self.faults)
+        return (self.graph, _cell(self.tp), self.controller, _cell(self.seed), self.faults, self.sensing)
+
+    def cell(self) -> str:
+        """The sensor the group flies (:func:`sensing_cell`); empty before it is resolved."""
+        return "" if self.sensing_spec is None else sensing_cell(self.sensing_spec, self.sensing_rate)
 
     def label(self, varied: tuple[str, ...]) -> str:
-        """A short name: graph, T_p and controller, plus seed and faults where varied."""
+        """A short name: graph, T_p and controller, plus seed, faults and sensing where varied."""
         parts = [self.graph, f"tp={fmt(self.tp)}", self.controller]
         if "seed" in varied:
             parts.append(f"seed={self.seed}")
         if "faults" in varied:
             parts.append(f"faults={Path(self.faults).stem}")
+        if "sensing" in varied:
+            cell = f"{self.sensing_spec.preset}/{self.cell()}" if self.sensing_spec is not None else ""
+            parts.append(f"sensing={self.sensing}" if self.sensing == cell else f"sensing={self.sensing}:{cell}")
         return " ".join(parts)
 
     def slug(self, varied: tuple[str, ...]) -> str:
@@ -83,6 +110,7 @@ class Plan:
     groups: tuple[Group, ...]
     starts: np.ndarray  # (samples, N, n) follower starts [m]
     seed_per_start: bool = False  # each run's scenario seed: its group's plus its sample index
+    sensing: dict | None = None  # name -> [sensing] table (vary.sensing, without its label); "base": keep
 
     @property
     def samples(self) -> int:
@@ -108,6 +136,8 @@ class Plan:
             data.pop("faults", None)
         elif group.faults != "base":
             data["faults"] = copy.deepcopy(self.faults[group.faults])
+        if group.sensing != "base":
+            data["sensing"] = copy.deepcopy(self.sensing[group.sensing])
         data["controllers"] = [c for c in data["controllers"] if _label_of(c) in self.labels]
         return data
 
@@ -134,6 +164,7 @@ class Sweep:
     leader_position: np.ndarray  # (n,) [m]
     slots: np.ndarray  # (N, n) formation slots at t = 0 [m]
     plant: str
+    settle_tol: float = 0.0  # the base's settling tolerance [m]
 
 
 def _label_of(entry: dict) -> str:
@@ -244,24 +275,77 @@ def load_sweep(path: str | Path, *, samples: int | None = None) -> Sweep:
     starts = draw_all_starts(st, n_samples, seed, leader, centres, radius, vertical, spacing, around)
     labels = tuple(c for c in labels_all if c in ctrls)
     prelim = Plan(str(base_path), base.raw, duration, labels, graphs, faults, (), starts, seed_per_start)
+    # vary.sensing: each entry is validated as a scenario's [sensing] table, with the first
+    # values of the other factors, and named (its label, or its preset and the sensor it resolves to)
+    sensing: dict = {}
+    where: dict = {}  # name -> its index in vary.sensing
+    first = Group(0, graph_names[0], tps[0], ctrls[0], seeds[0], fault_labels[0], None)
+    for k, (label, table) in enumerate(_sensing_entries(vt, file)):
+        g = dataclasses.replace(first, sensing=f"#{k}")
+        try:
+            sc = dataclasses.replace(prelim, sensing={g.sensing: table}).scenario(0, g)
+        except ScenarioError as exc:
+            raise _blame(exc, file, g, duration, path.parent, k) from None
+        sname = label or f"{sc.sensing.preset}/{sensing_cell(sc.sensing, _rate(sc))}"
+        if sname in sensing:
+            what = f"label '{label}'" if label else f"sensor {sname}"
+            raise ScenarioError(file, f"vary.sensing[{k}]" + (".label" if label else ""),
+                                f"the {what} is also vary.sensing[{where[sname]}]'s",
+                                "distinct sensors, or distinct labels")
+        sensing[sname], where[sname] = table, k
+    prelim = dataclasses.replace(prelim, sensing=sensing)
     groups = []
-    for graph, tp, ctrl, sd, flt in itertools.product(graph_names, tps, ctrls, seeds, fault_labels):
-        g = Group(len(groups), graph, tp, ctrl, sd, flt, None)
+    for graph, tp, ctrl, sd, flt, sens in itertools.product(graph_names, tps, ctrls, seeds, fault_labels,
+                                                             list(sensing) or ["base"]):
+        g = Group(len(groups), graph, tp, ctrl, sd, flt, None, sens)
         try:
             sc = prelim.scenario(0, g)
         except ScenarioError as exc:
-            raise _blame(exc, file, g, duration, path.parent) from None
+            raise _blame(exc, file, g, duration, path.parent, where.get(sens)) from None
         spec = next(s for s in sc.controllers if s.label == ctrl)
-        groups.append(Group(g.index, graph, tp, ctrl, sd, flt, spec.tp if spec.tp is not None else sc.tp))
-    plan = Plan(str(base_path), base.raw, duration, labels, graphs, faults, tuple(groups), starts, seed_per_start)
+        groups.append(Group(g.index, graph, tp, ctrl, sd, flt, spec.tp if spec.tp is not None else sc.tp,
+                            sens, sc.sensing, _rate(sc)))
+    plan = Plan(str(base_path), base.raw, duration, labels, graphs, faults, tuple(groups), starts, seed_per_start,
+                sensing)
     return Sweep(path=file, name=name, description=description, base=str(base_path), seed=seed,
                  sha256=hashlib.sha256(text).hexdigest(), base_sha256=base.digest(), varied=varied, plan=plan,
-                 leader_position=leader, slots=slots, plant=base.plant)
+                 leader_position=leader, slots=slots, plant=base.plant, settle_tol=base.settle_tol)
 
 
-def _blame(exc: ScenarioError, file: str, g: Group, duration, folder: Path) -> ScenarioError:
-    """Point an error of a run's scenario at the file that set the bad value."""
+def _rate(sc) -> float:
+    """The samples per second of a scenario's sensor: its rate, or one per law period [Hz]."""
+    law_dt = sc.mujoco.outer_dt if sc.mujoco is not None else sc.dt
+    return 1.0 / sc.sensing.sample_period(law_dt)
+
+
+def _sensing_entries(vt: Table, file: str) -> list[tuple[str | None, dict]]:
+    """``vary.sensing``: (label or None, the [sensing] table without its label) per entry."""
+    from ptf_mujoco.scenario.load import _SENSING_KEYS
+
+    if not vt.has("sensing"):
+        return []
+    keys = _SENSING_KEYS + ("label",)
+    entries = vt.data["sensing"]
+    if not isinstance(entries, list) or not entries:
+        raise vt.err("sensing", f"must be a non-empty list of [sensing] tables, got {entries!r}",
+                     "a list of tables with the keys " + ", ".join(keys))
+    out = []
+    for k, entry in enumerate(entries):
+        t = Table(file, f"vary.sensing[{k}]", entry, keys)
+        label = t.str("label") if t.has("label") else None
+        if label is not None and (not _NAME.fullmatch(label) or label == "base"):
+            raise t.err("label", f"'{label}' cannot name a group", "letters, digits, '_', '.', '-', not 'base'")
+        out.append((label, {key: v for key, v in entry.items() if key != "label"}))
+    return out
+
+
+def _blame(exc: ScenarioError, file: str, g: Group, duration, folder: Path,
+           sensing_at: int | None = None) -> ScenarioError:
+    """Point an error of a run's scenario at the file that set the bad value
+    (``sensing_at``: the index in vary.sensing of the group's sensor, if it has one)."""
     f = exc.field
+    if sensing_at is not None and (f == "sensing" or f.startswith("sensing.")):
+        return ScenarioError(file, f"vary.sensing[{sensing_at}]" + f[len("sensing"):], exc.problem, exc.valid)
     if g.graph != "base" and (f == "graph" or f.startswith("graph.")):
         return ScenarioError(file, f"graphs.{g.graph}" + f[len("graph"):], exc.problem, exc.valid)
     if g.faults not in ("base", "none") and f.startswith("faults"):

@@ -50,12 +50,14 @@ OUTPUTS = ("runs.csv", "sweep.json", "settling.png", "start_vs_settling.png", "w
 
 
 #: runs.csv columns before the start positions p{i}_x, p{i}_y, p{i}_z.
-COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "status", "reason", "settling_time",
+COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "sensing", "sensing_noise", "sensing_latency",
+           "sensing_rate", "status", "reason", "settling_time",
            "settled_by_tp", "max_error_after_tp", "rms_error_after_tp", "min_separation", "min_hull_separation",
            "feasible", "predicted_settling", "min_feasible_tp", "energy", "rotor_energy", "saturation_fraction",
            "wall_s")
 #: Columns that identify a run (the rest are its results).
-KEY_COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults")
+KEY_COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "sensing")
+_STATUS = COLUMNS.index("status")
 
 
 # --------------------------------------------------------------------------- one run
@@ -115,7 +117,10 @@ def row_from_summary(plan: Plan, sample: int, g: Group, s: RunSummary | None, wa
     power = None if v is None else v.rotor_power
     values = {
         "sample": sample, "graph": g.graph, "tp": g.tp, "controller": g.controller, "seed": g.seed,
-        "faults": g.faults, "status": status, "reason": reason, "settling_time": settling,
+        "faults": g.faults, "sensing": g.sensing,
+        "sensing_noise": None if g.sensing_spec is None else g.sensing_spec.position_noise,
+        "sensing_latency": None if g.sensing_spec is None else g.sensing_spec.latency,
+        "sensing_rate": g.sensing_rate, "status": status, "reason": reason, "settling_time": settling,
         "settled_by_tp": settled, "max_error_after_tp": None if metrics is None else metrics.max_error_after_tp,
         "rms_error_after_tp": None if metrics is None else metrics.rms_error_after_tp,
         "min_separation": None if v is None else v.min_separation,
@@ -457,6 +462,15 @@ def _fly_worst(out: Path, sweep: Sweep, group: Group, sample: int) -> dict:
     return {"sample": sample, "folder": str(folder.relative_to(out)), "recording": rec}
 
 
+def _sensing_json(g: Group) -> dict | None:
+    """The sensor a group flies, as sweep.json holds it (``rate`` resolved to samples per second [Hz])."""
+    spec = g.sensing_spec
+    if spec is None:
+        return None
+    return {"preset": spec.preset, "position_noise": spec.position_noise, "latency": spec.latency,
+            "rate": g.sensing_rate, "loss": spec.loss, "imu_noise": spec.imu_noise, "cell": g.cell()}
+
+
 # --------------------------------------------------------------------------- the command
 def default_workers() -> int:
     """The CPUs this process may use."""
@@ -497,7 +511,7 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
     csv_path = out / "runs.csv"
     if resume and csv_path.is_file():
         for r in read_rows(csv_path, header):
-            gi = by_key.get(tuple(r[1:6]))
+            gi = by_key.get(tuple(r[1:len(KEY_COLUMNS)]))
             k = int(r[0])
             if gi is not None and k < plan.samples:
                 kept[(k, gi)] = r
@@ -506,7 +520,7 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
     _write_text_atomic(csv_path, "".join(_csv_line(r) for r in [header, *kept.values()]))
     tasks = [t for t in plan.tasks() if t not in kept]
     rows = dict(kept)
-    failures = sum(r[6] != "ok" for r in kept.values())
+    failures = sum(r[_STATUS] != "ok" for r in kept.values())
     total = len(plan.tasks())
     from tqdm import tqdm
 
@@ -523,7 +537,7 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
         fh.write(_csv_line(row))
         fh.flush()
         rows[(k, gi)] = row
-        failures += row[6] != "ok"
+        failures += row[_STATUS] != "ok"
         bar.update(1)
         bar.set_postfix(failed=failures, refresh=False)
 
@@ -548,7 +562,7 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
     by_group: dict[int, list[dict]] = {g.index: [] for g in plan.groups}
     for (k, gi), r in zip(plan.tasks(), ordered):
         by_group[gi].append(dict(zip(header, r)))
-    stats = [group_stats(by_group[g.index]) for g in plan.groups]
+    stats = [group_stats(by_group[g.index], sweep.settle_tol) for g in plan.groups]
     from ptf_mujoco.base.text import versions
 
     worst = {}
@@ -559,11 +573,13 @@ def run_sweep(path: str | Path, *, out: Path | None = None, workers: int | None 
     groups_json = []
     for g, s in zip(plan.groups, stats):
         groups_json.append({"label": g.label(sweep.varied), "graph": g.graph, "tp": g.tp, "controller": g.controller,
-                            "seed": g.seed, "faults": g.faults, **s, "worst": worst.get(g.index)})
+                            "seed": g.seed, "faults": g.faults, "sensing": g.sensing,
+                            "sensing_spec": _sensing_json(g), **s, "worst": worst.get(g.index)})
     summary = {
         "sweep": sweep.name, "description": sweep.description, "sweep_file": sweep.path, "sweep_sha256": sweep.sha256,
         "base": sweep.base, "base_sha256": sweep.base_sha256, "plant": sweep.plant, "seed": sweep.seed,
-        "samples": plan.samples, "duration": plan.duration, "varied": list(sweep.varied), "runs": len(ordered),
+        "samples": plan.samples, "duration": plan.duration, "settle_tol": sweep.settle_tol,
+        "varied": list(sweep.varied), "runs": len(ordered),
         "versions": versions(), "groups": groups_json,
     }
     path_json = write_json_atomic(out / "sweep.json", summary)

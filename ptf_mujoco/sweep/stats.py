@@ -47,7 +47,12 @@ def _json_inf(d: dict) -> dict:
     return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in d.items()}
 
 
-def group_stats(rows: list[dict]) -> dict:
+def group_stats(rows: list[dict], settle_tol: float | None = None) -> dict:
+    """One group's summary (sweep.json's ``groups``; docs/sweep.md, "Outputs").
+
+    ``settle_tol`` [m]: with it, ``error_within_tol`` counts the runs whose max error after
+    T_p is at most that (a failed run, or one without the error, does not count).
+    """
     n = len(rows)
     ok = sum(r["status"] == "ok" for r in rows)
     coll = sum(r["reason"].startswith("collision") for r in rows)
@@ -56,14 +61,24 @@ def group_stats(rows: list[dict]) -> dict:
                 for r in rows]
     err = [x for x in (_num(r["max_error_after_tp"]) for r in rows) if x is not None and not math.isnan(x)]
     missed = sum(r["feasible"] == "true" and r["settled_by_tp"] != "true" for r in rows)
+    feasible = sum(r["feasible"] == "true" for r in rows)
     ci = wilson(settled, n)
+    within = None
+    if settle_tol is not None:
+        k = sum(r["status"] == "ok" and (e := _num(r["max_error_after_tp"])) is not None and e <= settle_tol
+                for r in rows)
+        cw = wilson(k, n)
+        within = {"tol": settle_tol, "count": k, "value": k / n if n else None, "low": cw[0] if cw else None,
+                  "high": cw[1] if cw else None, "confidence": 0.95, "method": "wilson"}
     return {
         "runs": n, "ok": ok, "failed": n - ok, "collisions": coll, "settled_by_tp": settled,
         "settled_by_tp_fraction": {"value": settled / n if n else None, "low": ci[0] if ci else None,
                                    "high": ci[1] if ci else None, "confidence": 0.95, "method": "wilson"},
         "settling_time": _json_inf(quantiles(settling)),
         "max_error_after_tp": quantiles(err),
+        "feasible": feasible,
         "feasible_but_missed": missed,
+        "error_within_tol": within,
         "energy": quantiles(_column(rows, "energy")),  # (1/N) sum_i integral |u_i|^2 dt [m^2/s]
         "rotor_energy": quantiles(_column(rows, "rotor_energy")),  # [J] per follower
         "saturation_fraction": quantiles(_column(rows, "saturation_fraction")),
@@ -148,16 +163,17 @@ def _pct(x: float | None) -> str:
 
 def markdown_table(sweep: Sweep, stats: list[dict]) -> str:
     lines = ["| group | runs | settled by T_p (95 % CI) | settling p50 / p90 / max [s] | "
-             "max error after T_p p99 [m] | collisions | feasible but missed | command energy p50 [m^2/s] | "
-             "rotor energy p50 [J/vehicle] | saturated p50 [%] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "max error after T_p p50 / p99 / max [m] | collisions | called feasible | feasible but missed | "
+             "command energy p50 [m^2/s] | rotor energy p50 [J/vehicle] | saturated p50 [%] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for g, s in zip(sweep.plan.groups, stats):
         f = s["settled_by_tp_fraction"]
         frac = "-" if f["value"] is None else f"{f['value']:.2f} ({f['low']:.2f}-{f['high']:.2f})"
         st = s["settling_time"]
         sett = " / ".join(fmt(math.inf if st[k] == "inf" else st[k], ".2f") for k in ("p50", "p90", "max"))
-        lines.append(f"| {g.label(sweep.varied)} | {s['runs']} | {frac} | {sett} | "
-                     f"{fmt(s['max_error_after_tp']['p99'], '.3f')} | {s['collisions']} | {s['feasible_but_missed']} | "
+        err = " / ".join(fmt(s["max_error_after_tp"][k], ".3f") for k in ("p50", "p99", "max"))
+        lines.append(f"| {g.label(sweep.varied)} | {s['runs']} | {frac} | {sett} | {err} | {s['collisions']} | "
+                     f"{s['feasible']} | {s['feasible_but_missed']} | "
                      f"{fmt(s['energy']['p50'], '.1f')} | {fmt(s['rotor_energy']['p50'], '.0f')} | "
                      f"{_pct(s['saturation_fraction']['p50'])} |")
     return "\n".join(lines)
