@@ -102,6 +102,43 @@ class Topology:
             a[receiver - 1, sender - 1] = 0.0
         return Topology(a, b, require_spanning_tree=False)
 
+    def bridged(self, links) -> "Topology":
+        """The graph with each (receiver, sender) link rerouted through a stand-in follower.
+
+        The k-th link gets follower N + k + 1 (1-based) of its own: the receiver hears the
+        stand-in with the weight it gave the sender (a_ij, or b_i where the sender is the
+        leader, 0), and no longer hears the sender. The stand-ins hear no one (their rows
+        of L + B are zero), so a law that is zero at zero local error leaves them where
+        they are put: a receiver that lost a link uses whatever state the stand-in holds
+        (a prediction of the sender) in the sender's place.
+
+        Parameters
+        ----------
+        links : sequence of (receiver, sender)
+            Vehicle indices (0 = leader); each must be a link of this graph.
+
+        Returns
+        -------
+        Topology
+            N + K followers, without the spanning-tree requirement (the stand-ins are
+            not reached from the leader).
+        """
+        links = [(int(i), int(j)) for i, j in links]
+        n, k = self.n_followers, len(links)
+        a = np.zeros((n + k, n + k))
+        a[:n, :n] = self.adjacency
+        b = np.concatenate([self.leader_links, np.zeros(k)])
+        for s, (i, j) in enumerate(links):
+            weight = self.leader_links[i - 1] if j == 0 else self.adjacency[i - 1, j - 1]
+            if not (1 <= i <= n and 0 <= j <= n and weight > 0):
+                raise TopologyError(f"({i}, {j}) is not a link of the graph (receiver, sender)")
+            if j == 0:
+                b[i - 1] = 0.0
+            else:
+                a[i - 1, j - 1] = 0.0
+            a[i - 1, n + s] = weight
+        return Topology(a, b, require_spanning_tree=False)
+
     @property
     def n_followers(self) -> int:
         return self.adjacency.shape[0]

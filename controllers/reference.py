@@ -34,9 +34,66 @@ instead of oscillating about the slot.
 
 from __future__ import annotations
 
+import copy
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from .graph import Topology
+
+
+@dataclass
+class BridgedLinks:
+    """Links that receivers no longer hear, bridged by the senders' states predicted forward.
+
+    Receiver i that lost sender j carries on with what it last heard of j, a state s_j
+    and its rate w_j at time t0, predicted at constant rate: s_j + (t - t0) w_j. The
+    law runs on :meth:`Topology.bridged`, where each lost link's stand-in follower holds
+    that prediction (the leader's position, for a lost link from the leader).
+
+    Parameters
+    ----------
+    links : (K, 2) int array_like
+        (receiver, sender) per lost link, vehicle indices (0 = leader).
+    full : Topology
+        The full graph (N followers); :attr:`topology` is its bridged form (N + K).
+    start : (K, n) array_like
+        Each sender's last heard state at ``t0`` [m].
+    rate : (K, n) array_like
+        Its rate [m/s].
+    t0 : float
+        Time of ``start`` [s].
+    """
+
+    links: np.ndarray
+    full: Topology
+    start: np.ndarray
+    rate: np.ndarray
+    t0: float
+    topology: Topology = field(init=False)
+    _laws: dict = field(init=False, default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        self.links = np.asarray(self.links, dtype=int).reshape(-1, 2)
+        self.start = np.asarray(self.start, dtype=float)
+        self.rate = np.asarray(self.rate, dtype=float)
+        if self.start.shape != self.rate.shape or len(self.start) != len(self.links):
+            raise ValueError(f"start {self.start.shape} and rate {self.rate.shape} need one row per link "
+                             f"({len(self.links)})")
+        self.topology = self.full.bridged(self.links)
+
+    def states(self, t: float) -> np.ndarray:
+        """(K, n) the predicted states of the lost senders at time t [m]."""
+        return self.start + (float(t) - self.t0) * self.rate
+
+    def law(self, law):
+        """``law`` on the bridged graph (a shallow copy with :attr:`topology`, kept per law)."""
+        key = id(law)
+        if key not in self._laws:
+            bridged = copy.copy(law)
+            bridged.topology = self.topology
+            self._laws[key] = (law, bridged)
+        return self._laws[key][1]
 
 
 def braking_gain(e: np.ndarray, k: float, a: float) -> np.ndarray:
@@ -152,23 +209,38 @@ class ReferenceTracking:
         self._v0_est = self._v0_est + (wdt * wdt / dt) * residual
         return self._p0_est.copy()
 
-    def advance(self, t: float, dt: float, p0: np.ndarray, law=None) -> np.ndarray:
+    def advance(self, t: float, dt: float, p0: np.ndarray, law=None, bridge: BridgedLinks | None = None) -> np.ndarray:
         """Integrate the references over [t, t + dt] with p0 held; their mean velocity (N, n) [m/s].
 
         ``law`` replaces the constructor's for this interval (a graph with links dropped).
+        With ``bridge``, the law runs on the bridged graph, the lost senders' stand-ins
+        held at their predicted states at t (as p0 is held).
         """
         law = self.law if law is None else law
         start = self.r.copy()
+        if bridge is None:
+            self.r = self._integrate(law, self.r, t, dt, p0, 0)
+        else:
+            held = bridge.states(t)
+            r = np.concatenate([self.r, held])
+            self.r = self._integrate(bridge.law(law), r, t, dt, p0, len(held))[: len(start)]
+        return (self.r - start) / dt
+
+    def _integrate(self, law, r: np.ndarray, t: float, dt: float, p0: np.ndarray, n_held: int) -> np.ndarray:
+        """r advanced over [t, t + dt] under ``law`` (its last ``n_held`` rows held where they are)."""
         topo = law.topology
         spec = None if self.kernel is None else self._kernel_spec(law)
         if spec is not None:
             kind, lp = spec
-            self.substeps += self.kernel(kind, topo.H, topo.leader_links, self.r, np.asarray(p0, dtype=float),
+            r = np.ascontiguousarray(r)
+            # the stand-ins' rows of H are zero, and every compiled law is zero at zero error
+            self.substeps += self.kernel(kind, topo.H, topo.leader_links, r, np.asarray(p0, dtype=float),
                                          float(t), lp, self.h_max, float(dt))
-            return (self.r - start) / dt
+            return r
         H, b = topo.H, topo.leader_links[:, None]
         dmax = float(np.diag(H).max())
-        r, s = self.r, 0.0
+        s = 0.0
+        held = r[len(r) - n_held:].copy() if n_held else None
         while s < dt * (1.0 - 1e-12):
             delta = H @ r - b * p0
             steep = float(law.slope(delta).max()) * dmax
@@ -176,20 +248,23 @@ class ReferenceTracking:
                 raise ValueError("the law's slope bound is infinite: the reference layer needs a bounded slope")
             h = min(dt - s, self.h_max, 1.0 / steep if steep > 0 else np.inf)
             r = r + h * law(t + s, r, p0)
+            if held is not None:
+                r[len(r) - n_held:] = held
             s += h
             self.substeps += 1
-        self.r = r
-        return (r - start) / dt
+        return r
 
-    def __call__(self, t: float, dt: float, p_bar: np.ndarray, p0: np.ndarray, law=None) -> np.ndarray:
-        """Velocity commands (N, n) [m/s] for the interval [t, t + dt] from measured p_bar and p0."""
+    def __call__(self, t: float, dt: float, p_bar: np.ndarray, p0: np.ndarray, law=None,
+                 bridge: BridgedLinks | None = None) -> np.ndarray:
+        """Velocity commands (N, n) [m/s] for the interval [t, t + dt] from measured p_bar and p0
+        (``law`` and ``bridge`` as in :meth:`advance`)."""
         p0 = self.leader_estimate(dt, p0)
         if self.kernel is not None:
             correction = np.empty_like(p_bar)
             self._braking(self.r - p_bar, self.track_gain, self.brake_accel, correction)
         else:
             correction = braking_gain(self.r - p_bar, self.track_gain, self.brake_accel)
-        return self.advance(t, dt, p0, law) + correction
+        return self.advance(t, dt, p0, law, bridge) + correction
 
     def reference_error(self, p0: np.ndarray) -> np.ndarray:
         """(N,) |r_i - p_0| [m]: how far layer 1 is from the formation."""

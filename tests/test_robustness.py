@@ -204,11 +204,12 @@ def test_link_drop_that_breaks_the_tree_names_the_cut_off_followers():
         sel = (t >= t0) & (t < t1)
         return np.linalg.norm(r.result.xi[sel, i - 1], axis=1).max()
 
-    # Cut off from the leader for 2 s (14-16 s), the references of followers 4-6 lose the
-    # only path to p_0 (positions only, as in the paper) and stop following it: the error
-    # grows towards the leader's displacement over the drop, at least half its 1.8 m/s peak
-    # speed times 2 s...
-    assert follower_error(run, 4, FAULT_T, 16.0) > 0.5 * 1.8 * 2.0 * 0.5
+    # Cut off from the leader for 2 s (14-16 s), followers 4-6 lose the only path to p_0
+    # (positions only, as in the paper); follower 4 carries on with follower 3's reference
+    # predicted at its last rate, which this leader (accelerating at up to 2 m/s^2) leaves:
+    # the prediction is off by more than half of the 2.35 m the leader's own constant-velocity
+    # prediction misses it by over the drop (test_link_bridge), the tracking layer lagging it...
+    assert follower_error(run, 4, FAULT_T, 16.0) > 0.5 * 2.35
     # once the link is back (16 s) the references find the leader again: two seconds later
     # the error is below a third of its peak (the full recovery, to 0.10 m, takes 2.2 s)
     assert follower_error(run, 4, 17.9, 18.01) < follower_error(run, 4, FAULT_T, 16.5) / 3

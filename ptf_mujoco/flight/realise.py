@@ -42,7 +42,7 @@ from ptf_controllers.matched import (
     spectral_radius,
 )
 from ptf_controllers.ptf import PTFLaw, neighbour_velocity_feedforward
-from ptf_controllers.reference import ReferenceTracking
+from ptf_controllers.reference import BridgedLinks, ReferenceTracking
 from ptf_mujoco.base.errors import SimulationError
 from ptf_mujoco.scenario import ControllerSpec, Scenario
 from ptf_mujoco.scenario.user_law import build_python_law
@@ -192,15 +192,25 @@ class Flown:
             bw = self.tracker.leader_bandwidth
             self._leader_bw = -1.0 if bw is None else float(bw)
 
+    @property
+    def bridges(self) -> bool:
+        """Whether a lost link can be bridged by a prediction (:class:`BridgedLinks`): every
+        law but a user law (whose rows are its own business), which loses the link instead."""
+        return not isinstance(self.law, CheckedLaw)
+
     def command(self, t: float, dt: float, law, p_bar: np.ndarray, p0: np.ndarray,
-                v: np.ndarray, v0: np.ndarray) -> np.ndarray:
+                v: np.ndarray, v0: np.ndarray, bridge: BridgedLinks | None = None) -> np.ndarray:
         """Velocity commands (N, n) [m/s] for [t, t + dt] from what the followers measure.
 
         ``law`` is the law on the graph in force at t (links may drop out). With
         :attr:`kernel` set, the whole period is one compiled call
         (``ptf_controllers.command_kernel.reference_command_into``: the same steps as
-        the numpy code below, on the tracker's reference states).
+        the numpy code below, on the tracker's reference states). With ``bridge``, the
+        receivers of lost links use the senders' predicted states instead
+        (:meth:`heard` gives what a sender's receivers last heard).
         """
+        if bridge is not None:
+            return self._command_bridged(t, dt, law, p_bar, p0, v, v0, bridge)
         if self.kernel is not None:
             return self._command_compiled(t, dt, law, p_bar, p0, v0)
         if self.tracker is not None:
@@ -211,6 +221,52 @@ class Flown:
                 u = u + neighbour_velocity_feedforward(law.topology, v, v0)
             elif self.feedforward == "leader_state":
                 u = u + v0
+        if self.safety is not None:
+            u = self.safety(np.vstack([p0, p_bar + self.offsets]), u, v0)
+        return u
+
+    def heard(self, dt: float, p_bar: np.ndarray, p0: np.ndarray, v: np.ndarray, v0: np.ndarray,
+              r_before: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """What each vehicle's receivers hold of it after a law period: (N + 1, n) states at
+        its end and their rates, row 0 the leader.
+
+        The leader: its measured position, moved on by dt at its measured velocity. A
+        follower: its reference state and the reference's mean velocity over the period
+        (``r_before``: the references at its start), or for the direct realisation its
+        measured formation-corrected position, moved on by dt, and its measured velocity.
+        """
+        lead = np.asarray(p0, dtype=float) + dt * np.asarray(v0, dtype=float)
+        if self.tracker is not None:
+            r = self.tracker.r
+            rate = np.zeros_like(r) if r_before is None else (r - r_before) / dt
+            return np.vstack([lead, r]), np.vstack([v0, rate])
+        return np.vstack([lead, p_bar + dt * v]), np.vstack([v0, v])
+
+    def _command_bridged(self, t, dt, law, p_bar, p0, v, v0, bridge: BridgedLinks) -> np.ndarray:
+        """:meth:`command` with lost links bridged: the steps of the compiled period in its
+        pieces (the leader tracker and the tracking law compiled where :attr:`kernel` is),
+        the references advanced on the bridged graph."""
+        tr = self.tracker
+        if tr is None:
+            pb = np.concatenate([p_bar, bridge.states(t)])
+            u = bridge.law(law)(t, pb, p0)[: len(p_bar)]
+            if self.feedforward == "neighbour_velocity":
+                vb = np.concatenate([v, bridge.rate])
+                u = u + neighbour_velocity_feedforward(bridge.topology, vb, v0)[: len(p_bar)]
+            elif self.feedforward == "leader_state":
+                u = u + v0
+        elif self.kernel is not None:
+            from ptf_controllers.reference_kernel import braking_gain_into, leader_estimate_into
+
+            p0 = np.asarray(p0, dtype=float)
+            p0e = p0.copy()
+            if self._leader_bw > 0:
+                leader_estimate_into(self._est, p0, self._leader_bw, float(dt), p0e)
+            corr = np.empty_like(tr.r)
+            braking_gain_into(tr.r - p_bar, tr.track_gain, tr.brake_accel, corr)
+            u = tr.advance(t, dt, p0e, law, bridge) + corr
+        else:
+            u = tr(t, dt, p_bar, p0, law=law, bridge=bridge)
         if self.safety is not None:
             u = self.safety(np.vstack([p0, p_bar + self.offsets]), u, v0)
         return u

@@ -16,6 +16,7 @@ from collections import deque
 
 import numpy as np
 
+from ptf_controllers.reference import BridgedLinks
 from ptf_mujoco.base.errors import SimulationError
 from ptf_mujoco.plant.kinematic import KinematicPlant, Plant, command_not_finite
 from ptf_mujoco.scenario import ControllerSpec, Scenario
@@ -69,26 +70,77 @@ class _Measurement:
 
 
 class _LawSchedule:
-    """The law on the graph in force at time t (links drop out during their intervals)."""
+    """The law on the graph in force at time t, and the lost links bridged by prediction.
 
-    def __init__(self, law, scenario: Scenario):
+    A follower that stops hearing a sender (a ``[faults]`` link drop) and hears no one
+    else carries on with what it last heard of the sender, predicted forward at its last
+    rate (:class:`ptf_controllers.reference.BridgedLinks`; :meth:`Flown.heard` says what
+    is heard). A follower that still hears another vehicle drops the lost link and goes
+    on with the live ones, whose news is fresh: a prediction's error grows as the square
+    of the time since the last message, with the sender's acceleration. The rule is
+    local (each follower knows which of its links are live). Where the flown law cannot
+    be bridged (a user law), or with ``bridge=False``, every lost link is dropped.
+    """
+
+    def __init__(self, law, scenario: Scenario, *, bridge: bool = True):
         self.law = law
         self.drops = scenario.faults.link_drops
         self.topology = scenario.topology
-        self._cache: dict = {(): law}
+        self.bridge = bool(bridge) and bool(self.drops)
+        self._cache: dict = {(): (law, ())}
+        self._key: tuple = ()
+        self._bridged = None
+        self._heard = None  # (states, rates, time) of the vehicles' last broadcast
+        self._lost: dict = {}  # drop index -> (state, rate, time) heard last before it
 
-    def at(self, t: float):
-        if not self.drops:
-            return self.law
-        key = tuple(i for i, d in enumerate(self.drops) if d.start <= t < d.end)
+    def hear(self, t: float, states: np.ndarray, rates: np.ndarray) -> None:
+        """What the vehicles broadcast at time t [s] (:meth:`Flown.heard`): (N + 1, n) each."""
+        self._heard = (states, rates, float(t))
+
+    def _graph(self, key: tuple):
+        """(law on the graph without the dropped links, the drops to bridge) for active drops ``key``."""
         if key not in self._cache:
             topo = self.topology
             for i in key:
                 topo = topo.without_link(self.drops[i].receiver, self.drops[i].sender)
+            heard = topo.adjacency.sum(axis=1) + topo.leader_links  # what each follower still hears
+            bridged = tuple(i for i in key if self.bridge and heard[self.drops[i].receiver - 1] == 0)
+            for i in bridged:  # put the bridged links back: BridgedLinks reroutes them
+                d = self.drops[i]
+                a, b = topo.adjacency.copy(), topo.leader_links.copy()
+                if d.sender == 0:
+                    b[d.receiver - 1] = self.topology.leader_links[d.receiver - 1]
+                else:
+                    a[d.receiver - 1, d.sender - 1] = self.topology.adjacency[d.receiver - 1, d.sender - 1]
+                topo = type(topo)(a, b, require_spanning_tree=False)
             law = copy.copy(self.law)
             law.topology = topo
-            self._cache[key] = law
+            self._cache[key] = (law, bridged)
         return self._cache[key]
+
+    def at(self, t: float):
+        """(law, bridge) in force at t: the law, and the bridged links' predictions (or None)."""
+        if not self.drops:
+            return self.law, None
+        key = tuple(i for i, d in enumerate(self.drops) if d.start <= t < d.end)
+        law, bridged = self._graph(key)
+        if key != self._key:
+            for i in bridged:
+                if i not in self._lost and self._heard is not None:
+                    states, rates, t_h = self._heard
+                    snd = self.drops[i].sender
+                    self._lost[i] = (states[snd].copy(), rates[snd].copy(), t_h)
+            for i in set(self._lost) - set(bridged):
+                del self._lost[i]
+            self._key = key
+            self._bridged = None
+            live = [i for i in bridged if i in self._lost]
+            if live:
+                start = np.array([self._lost[i][0] + (t - self._lost[i][2]) * self._lost[i][1] for i in live])
+                rate = np.array([self._lost[i][1] for i in live])
+                links = [(self.drops[i].receiver, self.drops[i].sender) for i in live]
+                self._bridged = BridgedLinks(links, law.topology, start, rate, t)
+        return law, self._bridged
 
     def report(self, t: np.ndarray | None = None, error: np.ndarray | None = None) -> tuple[LinkDrop, ...]:
         """Each link drop with the followers it cut off from the leader (if any).
@@ -225,7 +277,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
     dt = plant.dt
     law, design = flown.law, flown.design
     measure = _Measurement(scenario, dt)
-    laws = _LawSchedule(law, scenario)
+    laws = _LawSchedule(law, scenario, bridge=flown.bridges)
     n_steps = int(round(scenario.duration / dt))
     stride = int(round(scenario.sample_dt / dt))
     n_samples = n_steps // stride + 1
@@ -305,7 +357,7 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
                 continue
             # TABLE: the plan's table ends within period k, which flies below
         t = k * dt
-        law_t = laws.at(t)
+        law_t, bridge = laws.at(t)
         if measured:
             pm, p0m, vm, v0m = measure(t, plant.follower_positions, plant.leader_position,
                                        plant.follower_velocity, plant.leader_velocity)
@@ -315,7 +367,12 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
         if k == 0 and segments is None:
             flown.reset(pm - offsets)
         try:
-            u = flown.command(t, dt, law_t, pm - offsets, p0m, vm, v0m)
+            if laws.bridge:  # what the vehicles broadcast, for the receivers of links that drop later
+                r_before = None if flown.tracker is None else flown.tracker.r.copy()
+                u = flown.command(t, dt, law_t, pm - offsets, p0m, vm, v0m, bridge)
+                laws.hear(t + dt, *flown.heard(dt, pm - offsets, p0m, vm, v0m, r_before))
+            else:
+                u = flown.command(t, dt, law_t, pm - offsets, p0m, vm, v0m)
         except LawError as exc:  # a user law broke the protocol: the run ends here, as failed
             u, failure = np.full((N, n), np.nan), str(exc)
         acc_ff = plant.leader_reference(t)[2] if leader_acc else None  # (3,): the same for every follower

@@ -1,0 +1,120 @@
+"""Lost links bridged by prediction: a follower that stops hearing its only sender carries on
+with the sender's last heard state, predicted forward (ptf_controllers.reference.BridgedLinks)."""
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS, write_toml
+
+from ptf_controllers.graph import Topology, TopologyError
+from ptf_controllers.reference import BridgedLinks
+from ptf_mujoco.flight import runner
+from ptf_mujoco.flight.metrics import formation_error
+from ptf_mujoco.scenario import load_scenario
+
+PAPER_L = [[2, -1, 0, 0, 0, -1], [-1, 1, 0, 0, 0, 0], [0, -1, 1, 0, 0, 0],
+           [0, 0, -1, 1, 0, 0], [0, 0, 0, -1, 1, 0], [0, 0, 0, 0, -1, 1]]
+PAPER_B = [1, 0, 1, 0, 0, 0]
+
+
+def test_bridged_graph_reroutes_each_lost_link_to_a_stand_in():
+    topo = Topology.from_laplacian(PAPER_L, PAPER_B)
+    br = topo.bridged([(4, 3), (1, 0)])
+    assert br.n_followers == 8
+    # follower 4 hears stand-in 7 with the weight it gave follower 3, and no longer hears 3
+    assert br.adjacency[3, 2] == 0 and br.adjacency[3, 6] == topo.adjacency[3, 2] == 1
+    # follower 1 hears stand-in 8 in the leader's place, with b_1
+    assert br.leader_links[0] == 0 and br.adjacency[0, 7] == topo.leader_links[0] == 1
+    # the stand-ins hear no one: their rows of H are zero
+    assert not br.H[6:].any()
+    # every other entry is the graph's own
+    a = br.adjacency[:6, :6].copy()
+    a[3, 2] = 1
+    np.testing.assert_array_equal(a, topo.adjacency)
+    # local errors: the stand-in holding the sender's state gives the full graph's delta exactly
+    rng = np.random.default_rng(3)
+    r, p0 = rng.normal(size=(6, 3)), rng.normal(size=3)
+    full = topo.H @ r - topo.leader_links[:, None] * p0
+    rb = np.vstack([r, r[2], p0])
+    np.testing.assert_allclose((br.H @ rb - br.leader_links[:, None] * p0)[:6], full, atol=1e-12)
+    with pytest.raises(TopologyError, match=r"\(4, 1\) is not a link"):
+        topo.bridged([(4, 1)])
+
+
+def test_bridged_links_predict_at_constant_rate():
+    topo = Topology.from_laplacian(PAPER_L, PAPER_B)
+    b = BridgedLinks([(4, 3)], topo, [[1.0, 2.0, 3.0]], [[0.5, -1.0, 0.0]], t0=14.0)
+    np.testing.assert_allclose(b.states(16.0), [[2.0, 0.0, 3.0]], atol=1e-15)
+    with pytest.raises(ValueError, match="one row per link"):
+        BridgedLinks([(4, 3)], topo, np.zeros((2, 3)), np.zeros((2, 3)), t0=0.0)
+
+
+# The hexagon with a leader at constant velocity and follower 4 cut off from follower 3 (its only
+# sender) for 2 s: followers 4-6 lose every path to the leader.
+STEADY = """
+name = "steady_leader_drop"
+duration = 13.0
+[leader]
+position = [3.0, 2.0, 3.0]
+velocity = { offset = [1.2, 0.6, 0.0], cos = [0.0, 0.0, 0.0], sin = [0.0, 0.0, 0.0] }  # the base's terms zeroed
+[[faults.link_drop]]
+receiver = 4
+sender = 3
+start = 9.0
+end = 11.0
+"""
+
+
+def _errors(scenario, bridge: bool, monkeypatch):
+    if not bridge:
+        orig = runner._LawSchedule.__init__
+        monkeypatch.setattr(runner._LawSchedule, "__init__",
+                            lambda self, law, sc, bridge=True: orig(self, law, sc, bridge=False))
+    run = runner.run_controller(scenario, scenario.controllers[0])
+    monkeypatch.undo()
+    return run.result.t, formation_error(run.result), run
+
+
+def test_a_cut_off_follower_keeps_a_steady_leader_through_the_prediction(tmp_path, monkeypatch):
+    sc = load_scenario(write_toml(tmp_path, STEADY, extends="hexagon_case1.toml"))
+    t, e_b, run = _errors(sc, True, monkeypatch)
+    _, e_c, _ = _errors(sc, False, monkeypatch)
+    during = (t >= 9.0) & (t < 11.0)
+    # A leader at constant velocity is predicted exactly from what follower 3's reference held
+    # when the link went (the reference moves with the leader after T_r): the cut-off followers
+    # stay within the scenario's settle_tol, as without the drop.
+    assert e_b[during][:, 3:].max() <= sc.settle_tol
+    (d,) = run.summary_record.faults
+    assert max(d.worst_during[3:]) <= sc.settle_tol and max(d.worst_after[3:]) <= sc.settle_tol
+    # Cut off without the prediction, their references stop at the last position heard: the
+    # error grows with the leader's displacement, |v0| 1.34 m/s times up to 2 s (a third of it
+    # is a bound the tracking layer's lag cannot take away).
+    assert e_c[during][:, 3:].max() >= np.hypot(1.2, 0.6) * 2.0 / 3
+
+
+def test_a_follower_that_still_hears_others_drops_the_lost_link(monkeypatch):
+    # link_drop.toml: follower 1 stops hearing follower 6 and still hears the leader and
+    # follower 2; the lost link is dropped, not predicted, so the run is the one without bridging
+    sc = load_scenario(SCENARIOS / "faults" / "link_drop.toml", duration=16.5)
+    _, e_b, _ = _errors(sc, True, monkeypatch)
+    _, e_c, _ = _errors(sc, False, monkeypatch)
+    np.testing.assert_array_equal(e_b, e_c)
+
+
+def test_the_tree_breaking_drop_stays_within_the_leaders_prediction_error():
+    from conftest import shared_flight
+
+    f = shared_flight("faults/link_drop_tree.toml", duration=18.0)
+    (d,) = f.run.summary_record.faults
+    # The leader of hexagon_case1, predicted at its velocity of 14 s, is off by at most 2.35 m over
+    # 14-16 s (its position integrated from the scenario's velocity law); the cut-off followers'
+    # references follow follower 3's prediction, which follows that of the leader, so their error
+    # during the drop stays below it plus the tolerance they hold without a drop (settle_tol).
+    t = np.linspace(14.0, 16.0, 2001)
+
+    def p(t):
+        return np.stack([0.8 * t + np.sin(0.8 * t) / 0.8, np.sin(2 * t) / 2, -0.6 * np.cos(0.5 * t)], -1)
+
+    v14 = np.array([0.8 + np.cos(11.2), np.cos(28.0), 0.3 * np.sin(7.0)])
+    bound = np.linalg.norm(p(t) - p(14.0) - (t - 14.0)[:, None] * v14, axis=1).max()
+    assert 2.3 < bound < 2.4
+    assert max(d.worst_during[3:]) <= bound + f.scenario.settle_tol
