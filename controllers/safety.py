@@ -195,6 +195,41 @@ class SafetyReport:
         return float(self.h.min()) if self.h.size else _INF
 
 
+@dataclass(frozen=True)
+class VerticalSpacing:
+    """A vertical spacing in place of a vertical scale: ``SafetyFilter(D, vertical_scale=VerticalSpacing(dz))``
+    keeps vehicles ``dz`` apart vertically, ``s = D / dz`` (at most ``scale_max``; ``dz = 0``: ``scale_max``).
+
+    For a spacing derived without knowing D (the filter's distance is settled when the filter
+    is built), e.g. from rotor downwash (``ptf_mujoco.vehicle.downwash.filter_spacing``).
+
+    Attributes
+    ----------
+    spacing : float
+        Vertical distance the filter keeps between two vehicles one above the other [m], >= 0.
+    scale_max : float
+        The largest scale it gives [-] (a spacing of at most D / scale_max).
+    source : str
+        Where the spacing comes from, for the run's summary.
+    """
+
+    spacing: float
+    scale_max: float = 10.0
+    source: str = "given"
+
+    def __post_init__(self) -> None:
+        if not (self.spacing >= 0 and math.isfinite(self.spacing)):
+            raise ValueError(f"spacing = {self.spacing} must be a length >= 0 m")
+        if not self.scale_max > 0:
+            raise ValueError(f"scale_max = {self.scale_max} must be > 0")
+
+    def scale(self, distance: float) -> float:
+        """``s = distance / spacing``, at most :attr:`scale_max`."""
+        if self.spacing * self.scale_max <= distance:
+            return float(self.scale_max)
+        return float(distance) / self.spacing
+
+
 class SafetyFilter:
     """Decentralised CBF-QP safety filter on velocity commands (Wang, Ames & Egerstedt 2017).
 
@@ -207,10 +242,12 @@ class SafetyFilter:
     kappa : float
         Barrier rate [1/s] in dh/dt >= -kappa h. The default 3.0 is
         :func:`recommended_kappa` (0.4 omega_v = 2.96) for omega_v = 7.4 rad/s, rounded.
-    vertical_scale : float
+    vertical_scale : float or VerticalSpacing
         s in S = diag(1, 1, s). The default 1 keeps a sphere; see docs/safety.md for why
         the flat hull is not a reason to flatten it. s > 1 lets vehicles pass at a vertical
-        distance D / s; s < 1 keeps them further apart vertically (downwash).
+        distance D / s; s < 1 keeps them further apart vertically (downwash). A
+        :class:`VerticalSpacing` gives the vertical distance instead: s = D / spacing
+        (``self.vertical_spacing`` keeps it; None when a scale was given).
     sensing_range : float or None
         Euclidean centre distance beyond which a vehicle is ignored [m]. None takes the
         distance beyond which no row can bind for any command in the speed set (and a
@@ -265,7 +302,7 @@ class SafetyFilter:
         distance: float = 1.0,
         *,
         kappa: float = 3.0,
-        vertical_scale: float = 1.0,
+        vertical_scale: float | VerticalSpacing = 1.0,
         sensing_range: float | None = None,
         speed_max: float = 6.0,
         vspeed_max: float = 3.0,
@@ -283,6 +320,9 @@ class SafetyFilter:
             raise ValueError(f"distance = {distance:g} must be > 0 m")
         if not kappa > 0:
             raise ValueError(f"kappa = {kappa:g} must be > 0 1/s")
+        self.vertical_spacing = vertical_scale if isinstance(vertical_scale, VerticalSpacing) else None
+        if self.vertical_spacing is not None:
+            vertical_scale = self.vertical_spacing.scale(distance)
         if not vertical_scale > 0:
             raise ValueError(f"vertical_scale = {vertical_scale:g} must be > 0")
         if not (speed_max > 0 and vspeed_max > 0):

@@ -142,7 +142,7 @@ def test_a_vehicle_under_another_carries_the_wake_with_its_rotors(backend_env, m
 
 
 @pytest.mark.parametrize("text, base, message", [
-    ("downwash = true\n", "hexagon_case1.toml", None),
+    ("downwash = false\n", "hexagon_case1.toml", None),
     ("downwash = 1\n", "hexagon_case1.toml", "downwash: must be true or false, got 1"),
     ("downwash = true\n", "paper_example1_case1.toml", "downwash: is only used by plant = 'mujoco'"),
 ])
@@ -153,8 +153,9 @@ def test_the_scenario_switch(tmp_path, text, base, message):
 
     path = write_toml(tmp_path, text, extends=base)
     if message is None:
-        assert load_scenario(path).mujoco.downwash is True
-        assert load_scenario(SCENARIOS / base).mujoco.downwash is False  # off unless asked for
+        assert load_scenario(path).mujoco.downwash is False
+        assert load_scenario(SCENARIOS / base).mujoco.downwash is True  # on unless turned off
+        assert load_scenario(SCENARIOS / "paper_example1_case1.toml").mujoco is None  # kinematic: none
     else:
         with pytest.raises(ScenarioError, match=message):
             load_scenario(path)
@@ -201,3 +202,120 @@ def test_a_run_with_downwash_samples_and_records_the_force_on_each_vehicle(tmp_p
     assert rows == len(res.t)  # one arrow batch per sample (geometry stride 1)
     plain = run_controller(base, base.controllers[0], make_plant(base))
     assert "downwash" not in plain.result.extras
+
+
+# --- the collision filter's vertical spacing ----------------------------------------------
+
+from ptf_mujoco.vehicle.downwash import (  # noqa: E402
+    SAG_SHARE,
+    filter_spacing,
+    force_step_peak,
+    vertical_scale,
+    vertical_spacing,
+)
+
+#: hexagon_case1's vertical loop (pole placement at vel_wn = 4 rad/s, zeta 0.8: kp = 2 zeta wn,
+#: ki = wn^2), setpoint weight 0.5 and the X2's 20 ms rotor lag.
+KP, KI, B, TAU = 2 * 0.8 * 4.0, 16.0, 0.5, 0.02
+
+
+def test_the_force_step_against_the_second_order_response_and_scipy():
+    from scipy import signal
+
+    # Without position feedback and rotor lag, x/f = 1 / (s^2 + kp s + ki): its step peaks at
+    # (1 + overshoot) / ki, overshoot exp(-zeta pi / sqrt(1 - zeta^2)) (the standard second-order
+    # step; the grid's 20000 steps resolve the peak to 1e-8 relative)
+    zeta = KP / (2 * math.sqrt(KI))
+    peak = (1 + math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))) / KI
+    assert force_step_peak(KP, KI, setpoint_weight=B, track_gain=0.0) == pytest.approx(peak, rel=1e-6)
+    # With the tracking law's slope k and the rotor lag: against scipy's step response of the
+    # transfer function written out by hand,
+    #   X/F = (tau s + 1) s / (tau s^4 + s^3 + kp s^2 + (b kp k + ki) s + ki k)
+    # on a 1e-4 s grid (the peak's flatness makes the grid's error 1e-7 relative)
+    k = 7.4057 / 2
+    tf = signal.TransferFunction([TAU, 1.0, 0.0], [TAU, 1.0, KP, B * KP * k + KI, KI * k])
+    _, x = signal.step(tf, T=np.linspace(0.0, 10.0, 100001))
+    assert force_step_peak(KP, KI, setpoint_weight=B, track_gain=k, motor_tau=TAU) == pytest.approx(x.max(), rel=1e-5)
+    # position feedback only helps: the peak is below the velocity loop's alone
+    assert x.max() < peak
+
+
+def test_the_spacing_is_where_the_models_own_force_sags_a_vehicle_by_the_budget():
+    # Independent of the closed-form inversion: the model's force (DownwashModel.forces) on a
+    # vehicle directly below a hovering X2 at the spacing, through the cascade's peak, is the
+    # budget share * settle_tol; 1 mm higher it is more, 1 mm lower less (rel 1e-9: the
+    # inversion is exact up to rounding)
+    dw = DownwashModel(X2_SPAN)
+    k, tol = 7.4057 / 2, 0.10
+    peak = force_step_peak(KP, KI, setpoint_weight=B, track_gain=k, motor_tau=TAU)
+    mass = X2_HOVER / G
+
+    def sag(dz):
+        pos = np.array([[0.0, 0.0, 3.0 + dz], [0.0, 0.0, 3.0]])
+        return -dw.forces(pos, np.array([X2_HOVER, X2_HOVER]))[1, 2] / mass * peak
+
+    for share in (SAG_SHARE, 0.5, 0.25):
+        dz = vertical_spacing(dw, peak=peak, gravity=G, settle_tol=tol, share=share)
+        assert sag(dz) == pytest.approx(share * tol, rel=1e-9)
+        assert sag(dz - 1e-3) > share * tol > sag(dz + 1e-3)
+    # the default budget on the X2: about 0.93 m, between the 0.5 m and 1 m of the model's
+    # figures (5.8 N and 3.9 N) with the ~4.1 N the budget allows (0.1 m / 0.024 m per N)
+    dz = vertical_spacing(dw, peak=peak, gravity=G, settle_tol=tol)
+    assert 0.5 < dz < 1.0
+    assert X2_HOVER * float(dw.fraction(dz, 0.0)) == pytest.approx(tol * mass / peak, rel=1e-9)
+    # physical bound: a budget above what the wake at the rotor plane can push (2/3 of the
+    # weight for a coaxial pair) needs no spacing at all
+    assert vertical_spacing(dw, peak=peak, gravity=G, settle_tol=10.0) == 0.0
+
+
+def test_the_filters_ellipsoid_holds_the_wake_below_its_axis_value():
+    # With D and s = D / dz, the filter's boundary is r^2 + (D dz' / dz)^2 = D^2 (r horizontal,
+    # dz' vertical). The wake is narrow (width 0.26 (dz + 1.3 m)), so on that boundary, below
+    # the upper vehicle, its force is largest on the axis: the spacing bounds it everywhere the
+    # filter lets a vehicle be (grid of 2001 points on the boundary; exact at the axis)
+    dw = DownwashModel(X2_SPAN)
+    dist = 1.1
+    dz = vertical_spacing(dw, peak=force_step_peak(KP, KI, setpoint_weight=B, track_gain=3.7, motor_tau=TAU),
+                          gravity=G, settle_tol=0.1)
+    s = vertical_scale(dist, dz)
+    assert s == pytest.approx(dist / dz)
+    th = np.linspace(0.0, math.pi / 2, 2001)
+    r, down = dist * np.sin(th), dist * np.cos(th) / s
+    share = dw.fraction(down, r)
+    assert share.max() == pytest.approx(float(dw.fraction(dz, 0.0)), rel=1e-12)
+    assert int(np.argmax(share)) == 0
+    # the scale is capped where the wake needs no spacing (the hull's aspect ratio would allow more)
+    assert vertical_scale(dist, 0.0) == 10.0 and vertical_scale(dist, 0.05) == 10.0
+
+
+def test_the_scenario_default_and_what_flies(tmp_path):
+    from conftest import write_toml
+
+    from ptf_mujoco.flight.feasibility import VehicleEnvelope, flown_for
+    from ptf_mujoco.plant.mujoco_plant import MujocoPlant
+
+    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0)
+    spec = sc.controllers[0]
+    assert sc.mujoco.downwash and spec.safety_vertical_scale is None and spec.safety_vertical_from == "downwash"
+    plant = MujocoPlant(sc)
+    env = VehicleEnvelope.of(plant)
+    info = flown_for(sc, spec, env).flown["safety"]
+    # what flies: the spacing of the plant's own wake and inner loop under the tracking law's
+    # slope (inner bandwidth / separation), and s = D / spacing
+    dz = filter_spacing(plant.downwash, plant.design, gravity=plant.params.gravity, settle_tol=sc.settle_tol,
+                        track_gain=env.inner_bandwidth / spec.separation)
+    assert info["vertical_scale_from"] == "downwash"
+    assert info["vertical_spacing"] == pytest.approx(dz, rel=1e-12)
+    assert info["vertical_scale"] == pytest.approx(info["distance"] / dz, rel=1e-12)
+    assert 0.5 < dz < 1.0  # (the bound of the test above, for the X2)
+    # an explicit scale wins; without downwash the old default, 2
+    given = load_scenario(write_toml(tmp_path, "[[controllers]]\nkind = 'ptf'\ntp = 7.0\nalpha = 1.5\n"
+                                     "sign = 'tanh'\nrealisation = 'reference'\nsafety_vertical_scale = 1.5\n",
+                                     extends="hexagon_case1.toml"), duration=1.0)
+    assert given.controllers[0].safety_vertical_scale == 1.5
+    info = flown_for(given, given.controllers[0], env).flown["safety"]
+    assert info["vertical_scale"] == 1.5 and info["vertical_scale_from"] == "scenario"
+    assert "vertical_spacing" not in info
+    off = load_scenario(write_toml(tmp_path, "downwash = false\n", "off.toml", extends="hexagon_case1.toml"))
+    assert off.controllers[0].safety_vertical_scale == 2.0
+    assert off.controllers[0].safety_vertical_from == "default"

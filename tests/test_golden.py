@@ -54,11 +54,23 @@ ATOL = 1e-9
 
 
 def golden_scenario(name: str):
-    """The scenario of golden case ``name`` (shortened, see :data:`CASES`)."""
+    """The scenario of golden case ``name`` (shortened, see :data:`CASES`), without downwash.
+
+    The file holds trajectories flown without rotor downwash (written before it was
+    modelled, and before it was on by default). They stay flown without it, with the filter's
+    vertical scale that goes with that (2): the file pins the plant, the inner loop and the
+    run loop, and the downwash has its own tests (tests/test_downwash.py). So the case is the
+    shipped scenario extended by ``downwash = false``.
+    """
+    import tempfile
+
     from ptf_mujoco.scenario import load_scenario
 
     file, duration, extra = CASES[name]
-    scenario = load_scenario(SCENARIOS / file)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / Path(file).name
+        path.write_text(f'extends = "{SCENARIOS / file}"\ndownwash = false\n')
+        scenario = load_scenario(path)
     changes: dict = {"duration": duration}
     if "rotor_loss_start" in extra:
         loss = dataclasses.replace(scenario.faults.rotor_loss, start=extra["rotor_loss_start"])

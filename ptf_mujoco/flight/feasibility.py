@@ -208,6 +208,10 @@ class VehicleEnvelope:
         Largest horizontal acceleration g tan(tilt_max) [m/s^2] (None: no vehicle).
     design : InnerLoopDesign or None
         The inner loop (None: the command is the velocity itself).
+    downwash : DownwashModel or None
+        The wake the vehicles fly in (None: no downwash), for the filter's vertical spacing.
+    gravity : float
+        The model's g [m/s^2].
     """
 
     dt: float
@@ -215,6 +219,8 @@ class VehicleEnvelope:
     vspeed_max: float
     accel_max: float | None
     design: object | None
+    downwash: object | None = None
+    gravity: float = 9.81
 
     @classmethod
     def of(cls, plant) -> "VehicleEnvelope":
@@ -226,7 +232,9 @@ class VehicleEnvelope:
         limits = plant.vehicle_limits
         if limits is None:
             return cls(plant.dt, math.inf, math.inf, None, plant.design)
-        return cls(plant.dt, limits.speed_max, limits.vspeed_max, limits.accel_max, plant.design)
+        wake, params = getattr(plant, "downwash", None), getattr(plant, "params", None)
+        return cls(plant.dt, limits.speed_max, limits.vspeed_max, limits.accel_max, plant.design, wake,
+                   9.81 if params is None else float(params.gravity))
 
     @property
     def inner_bandwidth(self) -> float | None:
@@ -240,8 +248,35 @@ def flown_for(scenario, spec, envelope: VehicleEnvelope, *, tp: float | None = N
 
     if tp is not None and spec.kind == "ptf":
         spec = dataclasses.replace(spec, tp=tp)
-    return build_flown(spec, scenario, dt=envelope.dt, inner_bandwidth=envelope.inner_bandwidth,
-                       accel_max=envelope.accel_max)
+    spacing = None
+    if spec.safety == "cbf" and spec.safety_vertical_scale is None:  # derived from the downwash
+        spacing = _downwash_spacing(scenario, spec, envelope)
+        spec = dataclasses.replace(spec, safety_vertical_scale=2.0 if spacing is None else spacing)
+    flown = build_flown(spec, scenario, dt=envelope.dt, inner_bandwidth=envelope.inner_bandwidth,
+                        accel_max=envelope.accel_max)
+    if spec.safety == "cbf":
+        info = flown.flown["safety"]
+        info["vertical_scale_from"] = spec.safety_vertical_from if spacing is None else "downwash"
+        if spacing is not None:
+            info["vertical_spacing"] = spacing.spacing
+    return flown
+
+
+def _downwash_spacing(scenario, spec, envelope: VehicleEnvelope):
+    """The filter's vertical spacing from the wake these vehicles fly in (None without one)."""
+    if envelope.downwash is None or envelope.design is None:
+        return None
+    from ptf_controllers.safety import VerticalSpacing
+    from ptf_mujoco.vehicle.downwash import SCALE_MAX, filter_spacing
+
+    # the tracking law's slope where the law flies on reference states (realise's rule); the
+    # velocity loop alone otherwise
+    k = 0.0
+    if spec.realisation == "reference":
+        k = envelope.inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
+    dz = filter_spacing(envelope.downwash, envelope.design, gravity=envelope.gravity,
+                        settle_tol=scenario.settle_tol, track_gain=k)
+    return VerticalSpacing(dz, scale_max=SCALE_MAX, source="downwash")
 
 
 class Preview:

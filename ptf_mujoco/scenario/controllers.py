@@ -78,18 +78,38 @@ def _controllers(top: Table, file: str, overrides: dict, plant: str) -> tuple[Co
         mode = tab.str("safety", "cbf" if plant == "mujoco" else "none", choices=("cbf", "none"))
         dist = tab.float("safety_distance", required=False, lo=0.0, lo_open=True)
         kappa = tab.float("safety_kappa", required=False, lo=0.0, lo_open=True)
-        vscale = tab.float("safety_vertical_scale", 2.0, lo=0.0, lo_open=True, hi=10.0)
+        # not given: 2.0, or derived from the downwash where the scenario flies with it (load.py)
+        vscale = tab.float("safety_vertical_scale", required=False, lo=0.0, lo_open=True, hi=10.0)
         if mode == "none":
             for key in ("safety_distance", "safety_kappa", "safety_vertical_scale"):
                 if tab.has(key):
                     raise tab.err(key, "is an option of safety = 'cbf'")
         specs[idx] = dataclasses.replace(specs[idx], safety=mode, safety_distance=dist, safety_kappa=kappa,
-                                         safety_vertical_scale=vscale)
+                                         safety_vertical_scale=vscale,
+                                         safety_vertical_from="default" if vscale is None else "scenario")
     labels = [s.label for s in specs]
     dup = {x for x in labels if labels.count(x) > 1}
     if dup:
         raise top.err("controllers", f"labels {sorted(dup)} are used more than once", "distinct labels")
     return tuple(specs)
+
+
+#: The filter's vertical scale where a scenario flies without downwash and gives none.
+VERTICAL_SCALE_DEFAULT = 2.0
+
+
+def vertical_scales(specs, downwash: bool) -> tuple[ControllerSpec, ...]:
+    """The specs with the vertical scale they fly where the scenario gives none: derived from
+    the downwash when flown with it (None here: the vehicles' inner loop and rotor span settle
+    it, ``ptf_mujoco.vehicle.downwash.filter_spacing``), else :data:`VERTICAL_SCALE_DEFAULT`."""
+    out = []
+    for spec in specs:
+        if spec.safety_vertical_scale is None and not (downwash and spec.safety == "cbf"):
+            spec = dataclasses.replace(spec, safety_vertical_scale=VERTICAL_SCALE_DEFAULT)
+        elif spec.safety_vertical_scale is None:
+            spec = dataclasses.replace(spec, safety_vertical_from="downwash")
+        out.append(spec)
+    return tuple(out)
 
 
 def _check_designs(file: str, specs, topology: Topology, d_max: float, u0_max: float) -> None:

@@ -21,6 +21,7 @@ from .controllers import (
     _check_designs,
     _check_python_laws,
     _controllers,
+    vertical_scales,
 )
 from .spec import (
     PLANTS,
@@ -266,6 +267,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", overrides: dict | No
                 raise ScenarioError(file, f"controllers[{idx}]", "boundary_layer = 'auto', gains = 'matched' "
                                     "and feedforward need plant = 'mujoco' (they come from the inner loop)")
         mj = None
+    controllers = vertical_scales(controllers, mj is not None and mj.downwash)
     law_dt = mj.outer_dt if mj is not None else dt
     if faults.latency:
         if not is_multiple(faults.latency, law_dt):
@@ -352,7 +354,8 @@ def _mujoco_spec(top: Table, file: str, dt: float) -> MujocoSpec:
         model=str(mpath), inner_dt=inner, outer_dt=outer, speed_max=speed_max, vspeed_max=vspeed_max,
         tilt_max=math.radians(tilt), force_disturbance=force, wind=_wind_spec(top),
         altitude_min=safety.float("altitude_min", 0.05, lo=0.0), bound=safety.float("bound", 100.0, lo=0.0, lo_open=True),
-        downwash=top.bool("downwash", False),
+        # rotor downwash between the vehicles: on unless the scenario says downwash = false
+        downwash=top.bool("downwash", True),
     )
 
 

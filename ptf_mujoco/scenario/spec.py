@@ -76,7 +76,11 @@ class ControllerSpec:
     safety: str = "none"  # "cbf": collision-avoidance filter on the commands (ptf_controllers.safety), or "none"
     safety_distance: float | None = None  # CBF centre distance [m]; None: recommended from the inner loop
     safety_kappa: float | None = None  # CBF rate [1/s]; None: recommended from the inner loop
-    safety_vertical_scale: float = 2.0  # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically
+    # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically. None: derived from the
+    # rotor downwash for the vehicles flown (ptf_mujoco.vehicle.downwash.filter_spacing, when the
+    # scenario flies with downwash and does not give it); 2.0 without downwash
+    safety_vertical_scale: float | None = 2.0
+    safety_vertical_from: str = "default"  # where s comes from: "scenario" (given), "default" (2.0), "downwash"
     gains: str = "published"  # "published" (as given) or "matched" (from the inner loop; see ptf_controllers.matched)
     law: str | None = None  # "package.module:ClassOrFactory" of a user law (python); ``params`` are its keywords
     law_object: object = field(default=None, compare=False, repr=False)  # a user law object itself (python)
@@ -239,4 +243,4 @@ class MujocoSpec:
     inner_loop: dict  # keyword options of ptf_controllers.cascade.design_inner_loop (vel_wn, att_wn, ...)
     altitude_min: float  # below this a vehicle counts as crashed [m]
     bound: float  # a vehicle farther than this from the leader counts as lost [m]
-    downwash: bool = False  # rotor downwash between the vehicles (ptf_mujoco.vehicle.downwash)
+    downwash: bool = False  # rotor downwash between the vehicles (ptf_mujoco.vehicle.downwash); scenario files: on unless false

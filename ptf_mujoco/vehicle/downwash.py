@@ -151,3 +151,127 @@ class DownwashModel:
         out = np.zeros_like(p)
         out[..., 2] = -np.einsum("...lu,...u->...l", share, np.asarray(thrusts, dtype=float))
         return out
+
+
+# --- the collision filter's vertical spacing -----------------------------------------------
+
+#: Share of the settling tolerance that the wake may push a vehicle off its track by, at the
+#: filter's vertical spacing directly below another vehicle [-]: the whole tolerance, so that a
+#: wake alone never takes a vehicle that passes under another out of it. No slot of a formation
+#: lies under another's (the hexagon's pairs are 1.5 m apart horizontally, where the wake is
+#: 1e-6 of its axis value), so the wake is met while assembling, before T_p. A quarter of the
+#: tolerance (3.49 m for the X2 under hexagon_case1's tracking law, s = 0.32) leaves no
+#: way round a stacked pair: the filter's ellipsoid then traps followers (hexagon_case1's
+#: preview never settles at s <= 0.5; docs/safety.md).
+SAG_SHARE = 1.0
+#: The largest vertical scale the spacing gives (a wake too weak to matter at any distance):
+#: the scenario's upper limit of ``safety_vertical_scale`` (the hull's aspect ratio is larger).
+SCALE_MAX = 10.0
+
+
+def force_step_peak(kp: float, ki: float, *, setpoint_weight: float, track_gain: float,
+                    motor_tau: float = 0.0) -> float:
+    """Largest displacement [m] of a tracking vehicle per unit acceleration [m/s^2] stepped onto it.
+
+    The vertical axis of the cascade about hover (``ptf_controllers.inner_design``: a PI
+    velocity loop ``a = kp (b v_c - v) + ki int(v_c - v)`` whose thrust reaches the vehicle
+    through the rotors' first-order lag ``motor_tau``), under the proportional tracking
+    law ``v_c = -k x`` of the reference realisation (``k = track_gain``; 0: the velocity
+    loop alone, no position feedback), with a constant acceleration ``f`` added at
+    ``t = 0``::
+
+        x' = v,   v' = a_r + f,   a_r' = (a - a_r) / motor_tau,   I' = v_c - v
+
+    Closed-loop transfer from ``f`` to ``x`` (``motor_tau = 0``)::
+
+        X / F = s / (s^3 + kp s^2 + (b kp k + ki) s + ki k)
+
+    The integral action takes the step out (no offset once settled), so the peak of the
+    response is what the force costs the tracking. With ``track_gain = 0`` the peak is
+    that of ``1 / (s^2 + kp s + ki)``: ``(1 + overshoot) / ki``.
+
+    Returns
+    -------
+    float
+        ``max_t x(t)`` for ``f = 1`` [s^2], from the exact discretisation of the linear
+        system (matrix exponential) on 20000 steps over ten times its slowest time constant.
+    """
+    from scipy.linalg import expm
+
+    kp, ki, b, k, tau = (float(x) for x in (kp, ki, setpoint_weight, track_gain, motor_tau))
+    if not (kp > 0 and ki > 0 and 0 <= b <= 1 and k >= 0 and tau >= 0):
+        raise ValueError(f"need kp, ki > 0, 0 <= setpoint_weight <= 1, track_gain >= 0, motor_tau >= 0; got "
+                         f"{kp}, {ki}, {b}, {k}, {tau}")
+    # states (x, v, I, a_r); with motor_tau = 0 the rotor state follows the command at once
+    a_cmd = np.array([-kp * b * k, -kp, ki, 0.0])  # kp (b v_c - v) + ki I, v_c = -k x
+    di = np.array([-k, -1.0, 0.0, 0.0])  # I' = v_c - v
+    if tau > 0:
+        a = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], di, (a_cmd - [0.0, 0.0, 0.0, 1.0]) / tau])
+        bf = np.array([0.0, 1.0, 0.0, 0.0])
+    else:
+        a = np.array([[0.0, 1.0, 0.0], [*a_cmd[:3]], di[:3]])
+        bf = np.array([0.0, 1.0, 0.0])
+    rates = np.abs(np.linalg.eigvals(a).real)
+    slowest = float(np.min(rates[rates > 1e-9 * rates.max()]))  # (track_gain = 0: x integrates v, a pole at 0)
+    n = 20000
+    h = 10.0 / slowest / n
+    m = a.shape[0]
+    aug = np.zeros((m + 1, m + 1))
+    aug[:m, :m], aug[:m, m] = a * h, bf * h
+    e = expm(aug)
+    phi, gam = e[:m, :m], e[:m, m]
+    z = np.zeros(m)
+    peak = 0.0
+    for _ in range(n):
+        z = phi @ z + gam
+        peak = max(peak, z[0])
+    return peak
+
+
+def vertical_spacing(model: DownwashModel, *, peak: float, gravity: float, settle_tol: float,
+                     share: float = SAG_SHARE) -> float:
+    """The vertical distance [m] below which the wake would push a vehicle off its track by more than ``share * settle_tol``.
+
+    Two like vehicles hover one above the other (the upper one's thrust is the lower one's
+    weight, ``m g``). The lower one takes ``F = m g q(dz)`` of the wake
+    (:meth:`DownwashModel.fraction` on the axis), a step when it comes under; the cascade
+    gives way by ``F / m * peak`` at most (:func:`force_step_peak`). The spacing is where
+    that equals ``share * settle_tol``::
+
+        q* = share settle_tol / (g peak),   q(dz) = 1 - exp(-R^2 / sigma^2) = q*
+        sigma* = R / sqrt(-ln(1 - q*)),     dz_safe = sigma* / S - z0
+
+    (``R`` the span radius, ``sigma = S (dz + z0)``); 0 where even the coaxial wake at the
+    rotor plane (``dz -> 0``) is within the budget. The mass cancels: the wake's force and
+    the thrust that holds it both scale with the weight.
+
+    Off the axis the wake is narrow (``exp(-r^2 / sigma^2)``: 2 % of it beyond two widths,
+    1.7 m at 2.5 m below an X2), so a spacing kept at every horizontal offset, as the
+    filter's ellipsoid does within its distance D, covers the wake with room.
+    """
+    if not (peak > 0 and gravity > 0 and settle_tol > 0 and 0 < share):
+        raise ValueError(f"need peak, gravity, settle_tol, share > 0; got {peak}, {gravity}, {settle_tol}, {share}")
+    q_star = share * settle_tol / (gravity * peak)
+    r = model.span_radius
+    if q_star >= float(-np.expm1(-(r / (model.spread * model.origin)) ** 2)):
+        return 0.0
+    sigma = r / math.sqrt(-math.log1p(-q_star))
+    return max(sigma / model.spread - model.origin, 0.0)
+
+
+def vertical_scale(distance: float, spacing: float) -> float:
+    """The filter's vertical scale ``s = D / dz_safe`` (vehicles pass ``D / s`` apart vertically), at most :data:`SCALE_MAX`."""
+    if not distance > 0:
+        raise ValueError(f"distance must be > 0 m, got {distance}")
+    return SCALE_MAX if spacing * SCALE_MAX <= distance else distance / spacing
+
+
+def filter_spacing(model: DownwashModel, design, *, gravity: float, settle_tol: float, track_gain: float,
+                   share: float = SAG_SHARE) -> float:
+    """:func:`vertical_spacing` for vehicles flown by the inner loop ``design`` (an
+    :class:`~ptf_controllers.inner_design.InnerLoopDesign`: its vertical PI gains, setpoint
+    weight and rotor lag) under a tracking law of slope ``track_gain`` [1/s] [m]."""
+    peak = force_step_peak(float(design.vel_kp[2]), float(design.vel_ki[2]),
+                           setpoint_weight=float(design.vel_setpoint_weight), track_gain=track_gain,
+                           motor_tau=float(design.motor_tau))
+    return vertical_spacing(model, peak=peak, gravity=gravity, settle_tol=settle_tol, share=share)
