@@ -3,6 +3,9 @@
     python docs/make_images.py            # the matplotlib pages (needs ptf-mujoco[plot])
     python docs/make_images.py --rerun    # also a screenshot of the Rerun viewer
     python docs/make_images.py --sensing  # also the error after T_p against sensor noise and latency
+    python docs/make_images.py --sensing-sweep [DIR]  # also the plot and table of a finished
+        # `ptf-mujoco sweep scenarios/sweeps/hexagon_sensing.toml` (DIR: its output folder,
+        # default out/sweeps/hexagon_sensing)
 
 The screenshot runs the Rerun viewer headless (``rerun --headless``, driven through
 ``rerun.experimental.ViewerClient``); it needs a Vulkan driver, on a machine without a
@@ -152,20 +155,160 @@ def _sensing_grid() -> Path:
     return out
 
 
+#: Where ``ptf-mujoco sweep scenarios/sweeps/hexagon_sensing.toml`` writes by default.
+SENSING_SWEEP_OUT = ROOT / "out" / "sweeps" / "hexagon_sensing"
+
+
+def _sensing_cells(folder: Path) -> tuple[dict, list[dict]]:
+    """A finished sensing sweep's sweep.json and its groups, each with its sensor."""
+    import json
+
+    path = Path(folder) / "sweep.json"
+    if not path.is_file():
+        raise SystemExit(f"{path}: not found; first run: ptf-mujoco sweep scenarios/sweeps/hexagon_sensing.toml")
+    summary = json.loads(path.read_text(encoding="utf-8"))
+    groups = [g for g in summary["groups"] if g.get("sensing_spec")]
+    if "sensing" not in summary["varied"] or not groups:
+        raise SystemExit(f"{path}: this sweep does not vary the sensor (vary.sensing)")
+    return summary, groups
+
+
+def sensing_sweep_table(folder: Path = SENSING_SWEEP_OUT) -> str:
+    """The markdown table of a sensing sweep: per sensor, the runs whose max error after T_p
+    is within the tolerance, that error's median, 90th percentile and max over the starts
+    (nearest rank: with 50 starts the p99 is the max), collisions and the runs the
+    feasibility verdict called feasible."""
+    summary, groups = _sensing_cells(folder)
+    tol = summary["settle_tol"]
+    lines = [f"| sensor | noise [mm] | latency [ms] | rate [Hz] | max error after T_p <= {tol:g} m | "
+             "median [m] | p90 [m] | max [m] | collisions | called feasible |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for g in groups:
+        sp, e, w = g["sensing_spec"], g["max_error_after_tp"], g["error_within_tol"]
+        err = [("-" if e[k] is None else f"{e[k]:.3f}") for k in ("p50", "p90", "max")]
+        lines.append(f"| {sp['preset']} | {sp['position_noise'] * 1e3:g} | {sp['latency'] * 1e3:g} | {sp['rate']:g} | "
+                     f"{w['count']}/{g['runs']} ({100 * w['value']:.0f} %) | {' | '.join(err)} | "
+                     f"{g['collisions']} | {g['feasible']} |")
+    return "\n".join(lines)
+
+
+def sensing_sweep_grid(folder: Path = SENSING_SWEEP_OUT) -> str:
+    """The same sweep as a grid, one row per preset and noise, one column per latency (the
+    preset's latencies in increasing order): the runs within the tolerance, and the median /
+    max of the max error after T_p [m]; then the collisions and the runs called feasible,
+    summed over the row's latencies."""
+    summary, groups = _sensing_cells(folder)
+    rows: dict = {}
+    for g in groups:
+        sp = g["sensing_spec"]
+        rows.setdefault((sp["preset"], sp["rate"], sp["position_noise"]), {})[sp["latency"]] = g
+    width = max(len(r) for r in rows.values())
+    names = ["shortest", "middle", "longest"] if width == 3 else [f"latency {i + 1}" for i in range(width)]
+    tol = summary["settle_tol"]
+    head = " | ".join(f"{x}: within {tol:g} m, median / max [m]" for x in names)
+    lines = [f"| sensor, rate | noise [mm] | latencies [ms] | {head} | collisions | called feasible |",
+             "|---" * (5 + width) + "|"]
+    for (preset, rate, noise), cells in rows.items():
+        lat = sorted(cells)
+        cols = []
+        for latency in lat:
+            g = cells[latency]
+            e = g["max_error_after_tp"]
+            cols.append(f"{g['error_within_tol']['count']}/{g['runs']}, {e['p50']:.3f} / {e['max']:.3f}")
+        cols += [""] * (width - len(cols))
+        lines.append(f"| {preset}, {rate:g} Hz | {noise * 1e3:g} | {', '.join(f'{x * 1e3:g}' for x in lat)} | "
+                     f"{' | '.join(cols)} | {sum(c['collisions'] for c in cells.values())} | "
+                     f"{sum(c['feasible'] for c in cells.values())} of {sum(c['runs'] for c in cells.values())} |")
+    return "\n".join(lines)
+
+
+def _sensing_sweep(folder: Path = SENSING_SWEEP_OUT) -> Path:
+    """The error after T_p of a sensing sweep against the fixes' noise: one panel per preset
+    (at its own rate), one colour per latency, the median over the starts (solid) and the
+    90th percentile (dashed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ptf_mujoco.scenario import SENSING_PRESETS
+
+    summary, groups = _sensing_cells(folder)
+    tol = summary["settle_tol"]
+    ideal = [g for g in groups if g["sensing_spec"]["preset"] == "ideal"]
+    presets = list(dict.fromkeys(g["sensing_spec"]["preset"] for g in groups if g not in ideal))
+    fig, axes = plt.subplots(1, len(presets), figsize=(4.6 * len(presets), 4.4), squeeze=False)
+    for ax, name in zip(axes[0], presets):
+        cells = [g for g in groups if g["sensing_spec"]["preset"] == name]
+        latencies = sorted({g["sensing_spec"]["latency"] for g in cells})
+        rates = sorted({g["sensing_spec"]["rate"] for g in cells})
+        colours = plt.cm.viridis(np.linspace(0.0, 0.8, len(latencies)))
+        top = tol
+        for latency, colour in zip(latencies, colours):
+            line = sorted((g for g in cells if g["sensing_spec"]["latency"] == latency),
+                          key=lambda g: g["sensing_spec"]["position_noise"])
+            noise = [g["sensing_spec"]["position_noise"] * 1e3 for g in line]
+            p50 = [g["max_error_after_tp"]["p50"] for g in line]
+            p90 = [g["max_error_after_tp"]["p90"] for g in line]
+            ax.plot(noise, p50, "o-", color=colour, label=f"latency {latency * 1e3:g} ms")
+            ax.plot(noise, p90, "s--", color=colour, ms=4, alpha=0.8)
+            top = max(top, *p90)
+        preset = SENSING_PRESETS.get(name)
+        nominal = [g for g in cells if preset is not None
+                   and g["sensing_spec"]["position_noise"] == preset.position_noise
+                   and g["sensing_spec"]["latency"] == preset.latency]
+        for g in nominal:
+            ax.plot(g["sensing_spec"]["position_noise"] * 1e3, g["max_error_after_tp"]["p50"], "o", ms=13, mfc="none",
+                    mec="tab:red", mew=1.5, label=f"the preset ({preset.position_noise * 1e3:g} mm, "
+                                                  f"{preset.latency * 1e3:g} ms)")
+        if ideal:
+            ax.axhline(ideal[0]["max_error_after_tp"]["p50"], color="0.5", lw=1.0, ls=":",
+                       label="ideal sensing (median)")
+        ax.axhline(tol, color="k", lw=0.8, ls="--", label=f"settle_tol {tol:g} m")
+        ax.set_xscale("log")
+        ticks = sorted({g["sensing_spec"]["position_noise"] * 1e3 for g in cells})
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.minorticks_off()
+        ax.set_ylim(0.0, 1.12 * top)
+        rate = "/".join(f"{r:g}" for r in rates)
+        ax.set_title(f"{name} at {rate} Hz", fontsize=10)
+        ax.set_xlabel("fix noise, one sigma per axis [mm]")
+        ax.grid(True, which="major", alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    axes[0][0].set_ylabel("max formation error after T_p [m]")
+    n = groups[0]["runs"]
+    fig.suptitle(f"{summary['sweep']}: hexagon_case1 (T_p = 7 s, {summary['duration']:g} s runs), {n} random "
+                 "starts per sensor; solid: median over the starts, dashed: 90th percentile", fontsize=10)
+    fig.tight_layout()
+    out = IMG / "sensing_sweep.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rerun", action="store_true", help="also take the viewer screenshot")
     parser.add_argument("--at", type=float, default=16.0, help="sim_time of the screenshot [s]")
     parser.add_argument("--port", type=int, default=9877, help="port of the headless viewer")
     parser.add_argument("--sensing", action="store_true", help="also the sensing grid (36 flights)")
+    parser.add_argument("--sensing-sweep", nargs="?", const=str(SENSING_SWEEP_OUT), default=None, metavar="DIR",
+                        help="also the plot and table of a finished hexagon_sensing sweep "
+                             f"(its output folder; default {SENSING_SWEEP_OUT.relative_to(ROOT)})")
+    parser.add_argument("--only", action="store_true", help="skip the pages (with --sensing-sweep: no flights)")
     args = parser.parse_args()
     IMG.mkdir(parents=True, exist_ok=True)
-    for name in ("hexagon_case1", "hexagon_paper_gains"):
+    for name in () if args.only else ("hexagon_case1", "hexagon_paper_gains"):
         print("wrote", _page(name))
     if args.rerun:
         print("wrote", _screenshot("hexagon_case1", args.at, args.port))
     if args.sensing:
         print("wrote", _sensing_grid())
+    if args.sensing_sweep:
+        print("wrote", _sensing_sweep(Path(args.sensing_sweep)))
+        print(sensing_sweep_table(Path(args.sensing_sweep)))
+        print()
+        print(sensing_sweep_grid(Path(args.sensing_sweep)))
 
 
 if __name__ == "__main__":
