@@ -296,7 +296,8 @@ def test_the_scenario_default_and_what_flies(tmp_path):
 
     sc = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0)
     spec = sc.controllers[0]
-    assert sc.mujoco.downwash and spec.safety_vertical_scale is None and spec.safety_vertical_from == "downwash"
+    # the loader marks it (2, the default, until vehicles are known); the flight replaces it
+    assert sc.mujoco.downwash and spec.safety_vertical_scale == 2.0 and spec.safety_vertical_from == "downwash"
     plant = MujocoPlant(sc)
     env = VehicleEnvelope.of(plant)
     info = flown_for(sc, spec, env).flown["safety"]

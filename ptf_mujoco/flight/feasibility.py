@@ -249,14 +249,16 @@ def flown_for(scenario, spec, envelope: VehicleEnvelope, *, tp: float | None = N
     if tp is not None and spec.kind == "ptf":
         spec = dataclasses.replace(spec, tp=tp)
     spacing = None
-    if spec.safety == "cbf" and spec.safety_vertical_scale is None:  # derived from the downwash
+    if spec.safety == "cbf" and spec.safety_vertical_from == "downwash":  # derived from the downwash
         spacing = _downwash_spacing(scenario, spec, envelope)
-        spec = dataclasses.replace(spec, safety_vertical_scale=2.0 if spacing is None else spacing)
+        if spacing is not None:
+            spec = dataclasses.replace(spec, safety_vertical_scale=spacing)
     flown = build_flown(spec, scenario, dt=envelope.dt, inner_bandwidth=envelope.inner_bandwidth,
                         accel_max=envelope.accel_max)
     if spec.safety == "cbf":
         info = flown.flown["safety"]
-        info["vertical_scale_from"] = spec.safety_vertical_from if spacing is None else "downwash"
+        info["vertical_scale_from"] = "default" if spacing is None and spec.safety_vertical_from == "downwash" \
+            else spec.safety_vertical_from
         if spacing is not None:
             info["vertical_spacing"] = spacing.spacing
     return flown

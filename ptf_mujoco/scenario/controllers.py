@@ -99,15 +99,17 @@ VERTICAL_SCALE_DEFAULT = 2.0
 
 
 def vertical_scales(specs, downwash: bool) -> tuple[ControllerSpec, ...]:
-    """The specs with the vertical scale they fly where the scenario gives none: derived from
-    the downwash when flown with it (None here: the vehicles' inner loop and rotor span settle
-    it, ``ptf_mujoco.vehicle.downwash.filter_spacing``), else :data:`VERTICAL_SCALE_DEFAULT`."""
+    """The specs with the vertical scale they fly where the scenario gives none:
+    :data:`VERTICAL_SCALE_DEFAULT`, marked ``safety_vertical_from = "downwash"`` where the
+    scenario flies with downwash, so that the flight replaces it by the spacing derived from
+    the vehicles' wake and inner loop (``ptf_mujoco.vehicle.downwash.filter_spacing``, in
+    ``flight.feasibility.flown_for``; a law realised without vehicles keeps the default)."""
     out = []
     for spec in specs:
-        if spec.safety_vertical_scale is None and not (downwash and spec.safety == "cbf"):
-            spec = dataclasses.replace(spec, safety_vertical_scale=VERTICAL_SCALE_DEFAULT)
-        elif spec.safety_vertical_scale is None:
-            spec = dataclasses.replace(spec, safety_vertical_from="downwash")
+        if spec.safety_vertical_scale is None:
+            derive = downwash and spec.safety == "cbf"
+            spec = dataclasses.replace(spec, safety_vertical_scale=VERTICAL_SCALE_DEFAULT,
+                                       safety_vertical_from="downwash" if derive else "default")
         out.append(spec)
     return tuple(out)
 

@@ -76,11 +76,12 @@ class ControllerSpec:
     safety: str = "none"  # "cbf": collision-avoidance filter on the commands (ptf_controllers.safety), or "none"
     safety_distance: float | None = None  # CBF centre distance [m]; None: recommended from the inner loop
     safety_kappa: float | None = None  # CBF rate [1/s]; None: recommended from the inner loop
-    # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically. None: derived from the
-    # rotor downwash for the vehicles flown (ptf_mujoco.vehicle.downwash.filter_spacing, when the
-    # scenario flies with downwash and does not give it); 2.0 without downwash
+    # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically (a scenario that gives
+    # none: 2.0; None only while the loader reads it)
     safety_vertical_scale: float | None = 2.0
-    safety_vertical_from: str = "default"  # where s comes from: "scenario" (given), "default" (2.0), "downwash"
+    # where s comes from: "scenario" (given), "default" (2.0), "downwash" (2.0 here; the flight on
+    # vehicles replaces it by D / the spacing of ptf_mujoco.vehicle.downwash.filter_spacing)
+    safety_vertical_from: str = "default"
     gains: str = "published"  # "published" (as given) or "matched" (from the inner loop; see ptf_controllers.matched)
     law: str | None = None  # "package.module:ClassOrFactory" of a user law (python); ``params`` are its keywords
     law_object: object = field(default=None, compare=False, repr=False)  # a user law object itself (python)

@@ -47,6 +47,7 @@ against the fit).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -169,6 +170,7 @@ SAG_SHARE = 1.0
 SCALE_MAX = 10.0
 
 
+@functools.lru_cache(maxsize=64)  # (one per inner loop and tracking slope: every flight of a sweep asks alike)
 def force_step_peak(kp: float, ki: float, *, setpoint_weight: float, track_gain: float,
                     motor_tau: float = 0.0) -> float:
     """Largest displacement [m] of a tracking vehicle per unit acceleration [m/s^2] stepped onto it.
