@@ -88,13 +88,14 @@ def test_two_followers_flown_head_on_collide_at_the_predicted_time():
     drag = -DragModel().force(np.zeros((1, 3)), np.array([[speed, 0.0, 0.0]]))[0, 0]
     lag = drag / (plant.params.mass * plant.design.vel_ki[0]) / speed
     t_touch = float(np.interp(d0 - 2 * R, 2 * x, pred.t)) + lag
-    # Window -10 ms .. +30 ms. The contact is seen at the end of the outer interval in
-    # which it began: 0 to 11 ms late (one 10 ms interval, and MuJoCo's contacts are
-    # those of the last 1 ms physics step). The linear prediction omits the first tens
-    # of milliseconds in which the tilt kick exceeds the attitude loop's linear range
-    # (measured with drag off: 12-16 ms late at 0.25-0.5 m/s, detection included); the
-    # drag's lag has not fully reached its final value at contact (earlier); the pitch
-    # at 0.5 m/s (1.3 deg) moves the rims by under 0.5 mm (1 ms).
+    # Window -10 ms .. +30 ms. The contacts are checked after every 1 ms physics step and
+    # the contact is reported with the time of the first state in which the hulls
+    # overlap: 0 to 1 ms after they first touch. The linear prediction omits the first
+    # tens of milliseconds in which the tilt kick exceeds the attitude loop's linear
+    # range (measured with drag off, when the contact was still seen at the end of its
+    # 10 ms law period: 12-16 ms late at 0.25-0.5 m/s, 0-11 ms of that the detection);
+    # the drag's lag has not fully reached its final value at contact (earlier); the
+    # pitch at 0.5 m/s (1.3 deg) moves the rims by under 0.5 mm (1 ms).
     print(f"contact seen at {err.t:.3f} s, predicted {t_touch:.3f} s")
     assert t_touch - 0.010 <= err.t <= t_touch + 0.030
     # the plant's own tracking has the pair within the hulls' reach at the collision
@@ -142,8 +143,12 @@ def test_a_run_that_flies_two_followers_together_fails_with_a_collision_reason()
     reason = run.extra["reason"]
     assert reason.startswith("collision: follower2 and follower5 touch at t = "), reason
     t = float(reason.split("t = ")[1].split()[0])
-    # the samples stop at the interval in which the contact was seen
-    assert run.result.t[-1] == pytest.approx(t, abs=1e-9)
+    # the samples stop at the end of the law period in which the contact was seen: the
+    # contact's time is that of one of the period's physics states, from its start to
+    # its last step's (1 ms before its end; 1e-9 s: the reason's time is rounded to 1 ms,
+    # a multiple of the step)
+    law, dt = scenario.mujoco.outer_dt, scenario.dt
+    assert run.result.t[-1] - law - 1e-9 <= t <= run.result.t[-1] - dt + 1e-9
     gap = np.linalg.norm(run.result.follower_pos[-1, 1] - run.result.follower_pos[-1, 4])
     assert gap < 2 * R  # the centres are within one hull diameter
 

@@ -121,7 +121,13 @@ def test_one_call_per_period_flies_bit_identical_to_one_call_per_inner_step(case
     if sys.platform.startswith("linux"):
         assert fused.period_kernel() is not None  # the flight above did take the compiled period
     if case == "collision":
-        assert failure == "CollisionError: collision: follower3 and follower4 touch at t = 1.050 s"
+        prefix = "CollisionError: collision: follower3 and follower4 touch at t = "
+        assert failure.startswith(prefix)
+        # reported at the end of the law period of the contact, with the time of its
+        # physics step: the period's start to its last step's, 1 ms before its end
+        # (tests/test_contacts_step.py holds the step to MuJoCo's own contacts)
+        t = float(failure[len(prefix):].split()[0])
+        assert fused.t - fused.dt - 1e-9 <= t <= fused.t - fused.scenario.dt + 1e-9
     elif case == "divergence":
         assert failure == ("SimulationError: MuJoCo warning mjWARN_BADQVEL at t = 0.110 s "
                            "(physics diverged or a control was not finite)")

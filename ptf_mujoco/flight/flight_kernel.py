@@ -15,9 +15,10 @@ one call, as long as nothing needs Python:
 
 It stops, handing back to Python, before a period whose plant table ends within it, at a
 command that is not finite (sampled, not flown), and after a period whose book-keeping
-needs Python (pairs within the separation margin: their exact hull distance, and MuJoCo's
-contacts, which only such a pair can have; a tripped envelope check). Python then does
-what the run loop does there and calls again. The operations are the Python path's, in
+needs Python (pairs within the separation margin, where their exact hull distance is not
+computed here; a contact between two vehicles' hulls, which the plant's steps look for
+after every physics step, for the plant to report; a tripped envelope check). Python
+then does what the run loop does there and calls again. The operations are the Python path's, in
 its order, so the trajectories, samples and reports are the same bit for bit
 (tests/test_flight_kernel.py); the command energy is summed afterwards from the samples,
 by the run loop's own expression.
@@ -51,8 +52,9 @@ TABLE = 1
 NOT_FINITE = 2
 #: A period was flown whose book-keeping needs Python (the bits of ``period_end`` in ``code``).
 BOOK = 3
-#: Bit of the period-end code handed back with :data:`BOOK`: MuJoCo has contacts, for
-#: ``MujocoPlant._check_contacts`` (the separation of that period is already booked).
+#: Bit of the period-end code handed back with :data:`BOOK`: a physics step of the period
+#: had a contact between two vehicles' hulls (in ``hit``), for ``MujocoPlant._check_contacts``
+#: to report (where set with ``exact``, the separation of that period is already booked).
 PERIOD_CONTACT = 8
 
 
@@ -61,7 +63,7 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
                 par, kv, qpos, qvel, cmdff, ref, flags, inner_dt, integ, pref, rotor_est, thrust, status, out,
                 rot, sat_count, ctrl, loss, xfrc, force, air, drag, mj, n_inner, n_physics, physics_dt, dw,
                 pairs, rsum, gap, close, sep_out, warn, fatal, limits, act_force,
-                exact, mj_exact, ncon, geom_start, geom_ab,
+                exact, mj_exact, ncon, geom_start, geom_ab, contacts, geom_vehicle, hit,
                 ints, floats, state, sat_steps,
                 t_s, lead_s, lead_v, pos_s, vel_s, u_s, quat_s, thrust_s, sat_s, velcmd_s):  # pragma: no cover
     """Law periods from ``ints[0]`` on, until one needs Python; returns (reason, period-end bits).
@@ -83,10 +85,15 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
     act_force : (M, 4) ndarray
         MuJoCo's ``actuator_force`` rows of the vehicles (the rotor thrusts applied).
     exact : bool
-        Whether the exact distances of close pairs and the contact test run here
+        Whether the exact distances of close pairs run here
         (:func:`~ptf_mujoco.plant.plant_kernel.exact_separation` with ``mj_exact``,
-        ``geom_start`` and ``geom_ab``; ``ncon`` (1,) views MuJoCo's contact count);
-        otherwise a period with close pairs is handed back (:data:`BOOK`).
+        ``geom_start`` and ``geom_ab``); otherwise a period with close pairs is handed
+        back (:data:`BOOK`).
+    ncon, contacts, geom_vehicle, hit
+        The contact check after every physics step, as
+        :func:`~ptf_mujoco.plant.plant_kernel.physics_steps` takes them (``ncon`` (1,)
+        views MuJoCo's contact count); a period in which it recorded a hull contact in
+        ``hit`` is handed back (:data:`BOOK` with :data:`PERIOD_CONTACT`).
     ints : (6,) int64 ndarray
         In and out: the period k, the sample j, the plan table's row of the next inner
         step, the physics steps taken, the last period n_steps, the inner steps left in the table.
@@ -156,7 +163,7 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
             sat_count[i] = 0.0
         plant_steps(par, kv, qpos, qvel, cmdff, ref, k_ref, n_inner, flags, inner_dt, integ, pref, rotor_est,
                     thrust, status, out, rot, sat_count, ctrl, loss, xfrc, force, air, drag,
-                    mj, n_physics, k_physics, physics_dt, dw, act_force)
+                    mj, n_physics, k_physics, physics_dt, dw, act_force, ncon, contacts, geom_vehicle, hit)
         k_ref += n_inner
         room -= n_inner
         k_physics += n_inner * n_physics
@@ -181,12 +188,14 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
                 floats[1] = sep_out[0]
                 floats[2] = sep_out[1]
                 floats[3] = t_end
-            code = PERIOD_CONTACT if ncon[0] > 0 else 0
+            code = 0
         elif code & PERIOD_BOUND and not code & (PERIOD_CLOSE | PERIOD_TRIP):
             floats[1] = sep_out[0]
             floats[2] = sep_out[1]
             floats[3] = k_physics * physics_dt
             code = 0
+        if hit[0] >= 0:  # a hull contact in one of the period's physics steps
+            code |= PERIOD_CONTACT
         k += 1
         if code & (PERIOD_CLOSE | PERIOD_TRIP | PERIOD_BOUND | PERIOD_CONTACT):
             reason = BOOK

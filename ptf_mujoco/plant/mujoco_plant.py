@@ -11,11 +11,15 @@ it the inner loop runs every ``inner_dt`` and physics every ``dt``:
   wind), plus the followers' force disturbance, evaluated at every inner-loop step and
   held over its physics substeps (at the default rates, 2 ms).
 
-After every outer interval the plant checks the run (:meth:`MujocoPlant._check`): a
-contact between two vehicles ends it with :class:`~ptf_mujoco.base.errors.CollisionError`;
-divergence, a crash, a flip or a vehicle beyond the bound with
-:class:`~ptf_mujoco.base.errors.SimulationError`. It also tracks the smallest distance
-between two vehicles' collision hulls (:meth:`MujocoPlant.separation_report`).
+MuJoCo's contacts are looked at after every physics step, where it has any
+(``ncon > 0``): the first contact between two vehicles' hulls is kept with the time of
+its physics step. After every outer interval the plant checks the run
+(:meth:`MujocoPlant._check`): such a contact ends it with
+:class:`~ptf_mujoco.base.errors.CollisionError` (at that step's time); divergence, a
+crash, a flip or a vehicle beyond the bound with
+:class:`~ptf_mujoco.base.errors.SimulationError`. Contacts with the ground do not end
+a run. The plant also tracks the smallest distance between two vehicles' collision
+hulls (:meth:`MujocoPlant.separation_report`).
 
 All N + 1 vehicles share one :class:`CascadeController` call per inner step: the
 leader's position loop (``kp (p_0 - p) + v_0``) is evaluated here and handed over as
@@ -27,10 +31,10 @@ allows (see :meth:`MujocoPlant._bind_views`).
 
 With the compiled backend and no wind field, a whole outer interval is one compiled
 call (:func:`ptf_mujoco.plant.plant_kernel.plant_period`): its inner steps with MuJoCo's C
-``mj_step`` between them, the state read-back, the separation prefilter and a cheap
-test of the run's envelope; Python then does only what that call flags (exact hull
-distances of close pairs, the contact check when MuJoCo has contacts, the detailed
-checks that name a failure). See :meth:`MujocoPlant._step_period`.
+``mj_step`` between them, each followed by the contact check, the state read-back, the
+separation prefilter and a cheap test of the run's envelope; Python then does only what
+that call flags (exact hull distances of close pairs, a hull contact to report, the
+detailed checks that name a failure). See :meth:`MujocoPlant._step_period`.
 
 The followers' law sees only measured positions (of graph neighbours and, where
 b_i > 0, of the leader), as in the paper.
@@ -276,7 +280,9 @@ class MujocoPlant:
         self._read()
         self._reset_separation()
         self._track_separation()
+        self._hit[:] = -1  # no hull contact recorded
         self._period = None  # the compiled period's arguments are bound again on the next step
+        self._stepper = None  # and the compiled physics steps'
 
     def _read(self, state: np.ndarray | None = None) -> None:
         """Positions and linear velocities of the vehicles (N+1 rows), copied from MuJoCo.
@@ -358,7 +364,7 @@ class MujocoPlant:
         if inner is not None:
             self._step_compiled(inner, u, acc_ff)
             return
-        m, d, idx = self.model, self.data, self.index
+        d, idx = self.data, self.index
         ctrl, cmd, aff = self.ctrl, self._cmd, self._acc_ff
         cmd[1:] = u
         if acc_ff is None:
@@ -389,7 +395,7 @@ class MujocoPlant:
             self._thrust = thrust
             sat_count += sat
             self._apply_forces(k)
-            mujoco.mj_step(m, d, nstep=n_physics)
+            self._physics(n_physics)
             self._k_inner += 1
             self.k_physics += n_physics
             self.t = self.k_physics * dt
@@ -401,11 +407,14 @@ class MujocoPlant:
         The same operations as the loop of :meth:`step`: the leader's command, the
         controller update, the rotor loss, the controls, the drag and the force
         disturbance are done by ``inner`` (:func:`ptf_mujoco.plant.plant_kernel.plant_inner_step`)
-        on MuJoCo's buffers; the wind field's air velocity (when there is wind) and
-        ``mj_step`` stay here. Without wind, and where :meth:`period_kernel` has the
-        compiled law period, the whole interval goes to :meth:`_step_period` instead.
+        on MuJoCo's buffers; the wind field's air velocity (when there is wind) stays
+        here, and the physics steps with their contact check go to
+        :func:`~ptf_mujoco.plant.plant_kernel.physics_steps` (to :meth:`_physics` where
+        MuJoCo's C library or its contacts cannot be reached). Without wind, and where
+        :meth:`period_kernel` has the compiled law period, the whole interval goes to
+        :meth:`_step_period` instead.
         """
-        m, d, ctrl = self.model, self.data, self.ctrl
+        ctrl = self.ctrl
         cmd, aff = self._cmd, self._acc_ff
         cmd[1:] = u
         if acc_ff is None:
@@ -430,6 +439,9 @@ class MujocoPlant:
             if period is not None:
                 self._step_period(period, ks, flags, sat_count)
                 return
+        stepper = self._compiled_physics()  # the physics steps with their contact check, compiled
+        if stepper is not None:
+            mj, ncon, contacts, geom_vehicle, hit = self._step_args
         for _ in range(self.n_inner):
             k = self._k_inner - self._ref_k0
             if k >= self.REFERENCE_BLOCK:
@@ -441,12 +453,56 @@ class MujocoPlant:
                   status, out, rot, sat_count, ctrl_view, loss, self.t, xfrc, self._ref_force_rows, air, drag)
             if self.downwash is not None:
                 self._downwash_into(qpos, xfrc)
-            mujoco.mj_step(m, d, nstep=n_physics)
+            if stepper is not None:
+                stepper(mj, n_physics, self.k_physics, ncon, contacts, geom_vehicle, hit)
+            else:
+                self._physics(n_physics)
             self._k_inner += 1
             self.k_physics += n_physics
             self.t = self.k_physics * dt
         self._thrust = thrust
         self._end_interval(sat_count)
+
+    def _physics(self, n: int) -> None:
+        """``n`` physics steps through MuJoCo's bindings, the contacts checked after each.
+
+        Where MuJoCo has contacts (``ncon > 0``) and no hull contact is recorded yet,
+        :meth:`_vehicle_contact` looks for one; the first is recorded in ``_hit`` with the
+        physics step of the state it belongs to (MuJoCo's contacts after an ``mj_step``
+        are those of the state the step started from: collision detection runs in its
+        ``mj_forward``, before the integration). :meth:`_check_contacts` reports it at the
+        interval's end. The same steps as one ``mj_step(nstep=n)`` call, bit for bit.
+        """
+        m, d, hit = self.model, self.data, self._hit
+        for s in range(n):
+            mujoco.mj_step(m, d)
+            if d.ncon and hit[0] < 0:
+                pair = self._vehicle_contact()
+                if pair is not None:
+                    hit[:] = (self.k_physics + s, *pair)
+
+    def _compiled_physics(self):
+        """:func:`~ptf_mujoco.plant.plant_kernel.physics_steps`, or None where it cannot run here.
+
+        It needs MuJoCo's C ``mj_step`` in this process
+        (:func:`~ptf_mujoco.plant.plant_kernel.mj_step_address`), a view of its contact
+        count (:func:`~ptf_mujoco.plant.plant_kernel.ncon_view`) and the contacts' layout
+        (:func:`~ptf_mujoco.plant.plant_kernel.contact_layout`). Binds, once after
+        :meth:`reset`, ``_step_args``: the step's addresses, the count's view, the layout,
+        the geoms' vehicle rows and the record of a hull contact, in its order.
+        """
+        if self._stepper is None:
+            self._stepper = False
+            from . import plant_kernel as kern
+
+            address = kern.mj_step_address()
+            ncon = kern.ncon_view(self.model, self.data)
+            layout = kern.contact_layout(self.model, self.data)
+            if address is not None and ncon is not None and layout is not None:
+                mj = np.array([address, self.model._address, self.data._address], dtype=np.int64)
+                self._step_args = (mj, ncon, layout, self._geom_vehicle, self._hit)
+                self._stepper = kern.physics_steps
+        return self._stepper or None
 
     def _downwash_into(self, qpos: np.ndarray, xfrc: np.ndarray) -> None:
         """The downwash added into the force rows ``xfrc`` (compiled), from MuJoCo's applied rotor thrusts."""
@@ -465,8 +521,9 @@ class MujocoPlant:
     def period_kernel(self):
         """The compiled law period, or None where it cannot run here.
 
-        It needs the compiled inner step (:meth:`_compiled`) and MuJoCo's C library in
-        this process (:func:`ptf_mujoco.plant.plant_kernel.mj_step_address`); the wind field
+        It needs the compiled inner step (:meth:`_compiled`) and the compiled physics
+        steps with their contact check (:meth:`_compiled_physics`: MuJoCo's C library in
+        this process, its contact count and contacts); the wind field
         (a Python object evaluated per inner step) rules it out, and so does
         ``fused_period = False`` (then each inner step is one compiled call, as with
         wind). Binds, on the first step after :meth:`reset`, the constant arguments of
@@ -474,13 +531,12 @@ class MujocoPlant:
         """
         if self._period is None:
             self._period = False
-            if self._compiled() is not None:
+            if self._compiled() is not None and self._compiled_physics() is not None:
                 from . import plant_kernel as kern
 
-                address = kern.mj_step_address()
-                if address is not None and self._act_force is not None:
+                if self._act_force is not None:
                     mj = self.scenario.mujoco
-                    self._mj_args = np.array([address, self.model._address, self.data._address], dtype=np.int64)
+                    self._mj_args = self._step_args[0]
                     self._pairs = np.ascontiguousarray(np.stack([self._pair_i, self._pair_j]), dtype=np.int64)
                     self._gap = np.empty(self._pair_i.size)
                     self._close = np.empty(self._pair_i.size, dtype=np.int64)
@@ -517,8 +573,9 @@ class MujocoPlant:
         compiled inner step, and the same ``mj_step``), then :meth:`_end_interval`'s
         book-keeping with the read-back, the separation prefilter and the cheap envelope
         test done by :func:`~ptf_mujoco.plant.plant_kernel.period_end`. Python runs the exact
-        hull distances only for pairs within :attr:`HULL_MARGIN`, the contact check only
-        when MuJoCo has contacts, and the detailed checks only when the cheap test trips.
+        hull distances only for pairs within :attr:`HULL_MARGIN`, the report of a hull
+        contact (found by the compiled check after every physics step) and the detailed
+        checks only when the cheap test trips.
         """
         kern = period  # ptf_mujoco.plant.plant_kernel
         inner_dt, n_physics, dt = self.inner_dt, self.n_physics, self.scenario.dt
@@ -534,7 +591,7 @@ class MujocoPlant:
                 kern.plant_steps(par, kv, qpos, qvel, cmdff, self._ref, k, room, flags, inner_dt, integ, pref,
                                  est, thrust, status, out, rot, sat_count, ctrl_view, loss, xfrc,
                                  self._ref_force_rows, air, drag, mj, n_physics, self.k_physics, dt, self._dw,
-                                 self._act_force)
+                                 self._act_force, *self._step_args[1:])
                 self._k_inner += room
                 self.k_physics += room * n_physics
                 n -= room
@@ -544,7 +601,7 @@ class MujocoPlant:
         code = kern.plant_period(par, kv, qpos, qvel, cmdff, self._ref, k, n, flags, inner_dt, integ, pref, est,
                                  thrust, status, out, rot, sat_count, ctrl_view, loss, xfrc, self._ref_force_rows,
                                  air, drag, mj, n_physics, self.k_physics, dt, self._dw, self._act_force,
-                                 *self._end_args(state))
+                                 *self._step_args[1:], *self._end_args(state))
         self._k_inner += n
         self.k_physics += n * n_physics
         self.t = self.k_physics * dt
@@ -564,9 +621,9 @@ class MujocoPlant:
 
         ``state`` (2, N+1, 3): the positions and velocities it read. What the status
         flags runs here: the exact distances of the pairs within the margin, a new
-        smallest lower bound, the detailed checks; the contact check runs whenever
-        MuJoCo has contacts (``ncon``, an ``mjData`` field the compiled code does not
-        see). The same order as :meth:`_end_interval`: separation, contacts, envelope.
+        smallest lower bound, the detailed checks; a hull contact the compiled steps
+        recorded is reported (:meth:`_check_contacts`). The same order as
+        :meth:`_end_interval`: separation, contacts, envelope.
         """
         self._count_interval(sat_count)
         self._read(state)
@@ -589,7 +646,7 @@ class MujocoPlant:
         return k_ref, self.REFERENCE_BLOCK - k_ref, self._sep_bound, self._sep_exact
 
     def segment_args(self, ks, sat_count: np.ndarray) -> tuple:
-        """The plant's arguments of ``fly_periods``, in its order from ``par`` to ``geom_ab``.
+        """The plant's arguments of ``fly_periods``, in its order from ``par`` to ``hit``.
 
         ``ks``: the controller's kernel state (``ctrl.kernel_state``); ``sat_count``: the
         :meth:`sat_count_buffer`. Valid while :meth:`period_kernel` is not None.
@@ -602,7 +659,7 @@ class MujocoPlant:
                 self._pairs, self._pair_rsum, self._gap, self._close, self._sep_out, self._warn_number,
                 self._fatal, self._limits, self._act_force, self.exact_args is not None,
                 self.exact_args if self.exact_args is not None else np.zeros(4, dtype=np.int64), self.ncon,
-                self.geom_start, self.geom_ab)
+                self.geom_start, self.geom_ab, *self._step_args[2:])
 
     def segment_done(self, ks, k_ref: int, k_physics: int, periods: int, state: np.ndarray, floats: np.ndarray,
                      sat_count: np.ndarray) -> None:
@@ -629,16 +686,15 @@ class MujocoPlant:
         """What the compiled book-keeping's status ``code`` leaves to Python, after the read-back.
 
         The exact distances of the pairs within the margin, a new smallest lower bound,
-        the contact check (whenever MuJoCo has contacts) and the detailed checks, in
-        that order.
+        the report of a hull contact (:meth:`_check_contacts`) and the detailed checks,
+        in that order.
         """
         kern = self._period
         if code & kern.PERIOD_CLOSE:
             self._exact_separation(self._close[:int(self._sep_out[2])].tolist(), self._gap)
         if code & kern.PERIOD_BOUND:
             self._sep_bound = (float(self._sep_out[0]), int(self._sep_out[1]), self.t)
-        if self.data.ncon:
-            self._check_contacts()
+        self._check_contacts()
         if code & kern.PERIOD_TRIP:
             self._check_detail()
 
@@ -693,6 +749,11 @@ class MujocoPlant:
         self.hulls = hulls
         i, j = np.triu_indices(self.index.n_vehicles, 1)
         self._pair_i, self._pair_j = i, j
+        # the vehicle row of every geom (-1: none), for the compiled contact check
+        self._geom_vehicle = np.ascontiguousarray(hulls.geom_vehicle, dtype=np.int64)
+        # the first hull contact since the last report: physics step, the two vehicle
+        # rows (smaller first); step -1: none
+        self._hit = np.full(3, -1, dtype=np.int64)
         self._pair_rsum = hulls.radius[i] + hulls.radius[j]
         # every pair of collision geoms of each vehicle pair (one pair for the generated model)
         self._pair_geoms = [[(int(a), int(b)) for a in hulls.geoms[p] for b in hulls.geoms[q]]
@@ -793,12 +854,13 @@ class MujocoPlant:
         """Stop a run that has left the physically meaningful envelope.
 
         A cheap combined test runs every outer step; only when it trips do the
-        individual checks below run, to name the vehicle and the cause. Contacts are
-        looked at only when MuJoCo has any (``ncon > 0``): those of the last physics
-        substep, so a touch that begins and ends within one outer interval is missed.
+        individual checks below run, to name the vehicle and the cause. Before them, a
+        hull contact of any physics step of the interval is reported
+        (:meth:`_check_contacts`): the contacts are checked after every physics step
+        (:meth:`_physics`), so a touch that begins and ends within one outer interval is
+        caught too.
         """
-        if self.data.ncon:
-            self._check_contacts()
+        self._check_contacts()
         if not self._within_envelope():
             self._check_detail()
 
@@ -827,16 +889,42 @@ class MujocoPlant:
                     and np.einsum("ij,ij->i", rel, rel).max() <= mj.bound * mj.bound)
 
     def _check_contacts(self) -> None:
-        """Raise :class:`CollisionError` if MuJoCo has a contact between two vehicles."""
+        """Raise :class:`CollisionError` for a contact between two vehicles' hulls.
+
+        The first one recorded by the physics steps since the last report (``_hit``, at
+        its physics step's time; the record is cleared), or else one among the contacts
+        MuJoCo holds now (those of the last step, or of a state set and forwarded from
+        outside), at the plant's time. Contacts with the ground or within one vehicle
+        raise nothing.
+        """
+        hit = self._hit
+        names = self.index.names
+        if hit[0] >= 0:
+            k, a, b = (int(x) for x in hit)
+            hit[:] = -1
+            raise CollisionError((names[a], names[b]), k * self.scenario.dt)
+        if self.data.ncon:
+            pair = self._vehicle_contact()
+            if pair is not None:
+                raise CollisionError((names[pair[0]], names[pair[1]]), self.t)
+
+    def _vehicle_contact(self) -> tuple[int, int] | None:
+        """The first of MuJoCo's contacts between two vehicles' hulls: their rows, smaller first.
+
+        None where there is none: contacts with the ground, within one vehicle, of
+        flex elements (geom id -1) or in the margin's gap (``exclude`` > 0) are no
+        touch between vehicles.
+        """
         d = self.data
         n = d.ncon
-        owner = self.hulls.geom_vehicle[d.contact.geom[:n]]  # (ncon, 2) vehicle rows, -1: none
+        geom = d.contact.geom[:n]
+        owner = np.where(geom >= 0, self.hulls.geom_vehicle[geom], -1)  # (ncon, 2) vehicle rows, -1: none
         hit = (owner[:, 0] >= 0) & (owner[:, 1] >= 0) & (owner[:, 0] != owner[:, 1])
         hit &= d.contact.exclude[:n] == 0  # a contact in the margin's gap is no touch
-        if hit.any():
-            a, b = sorted(int(r) for r in owner[int(np.flatnonzero(hit)[0])])
-            names = self.index.names
-            raise CollisionError((names[a], names[b]), self.t)
+        if not hit.any():
+            return None
+        a, b = sorted(int(r) for r in owner[int(np.flatnonzero(hit)[0])])
+        return a, b
 
     def _check_detail(self) -> None:
         mj = self.scenario.mujoco

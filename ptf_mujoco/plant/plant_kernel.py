@@ -15,6 +15,13 @@ process-specific pointer and stays in numba's on-disk cache), then the period's
 book-keeping (:func:`period_end`): the state read-back, the separation prefilter and
 the cheap combined test of the run's envelope. tests/test_plant_kernel.py holds it
 bit-identical to the loop of one compiled inner step per Python iteration.
+
+After every ``mj_step`` the contacts are checked (:func:`physics_steps`): MuJoCo's
+contact count is read through a view (:func:`ncon_view`), and only where it is above
+zero are the contacts looked through for two vehicles' hulls (:func:`vehicle_contact`,
+reading MuJoCo's contact array where :func:`contact_layout` found it). The first such
+contact is recorded with its physics step, for the plant to report at the period's end
+(tests/test_contacts_step.py holds the step to MuJoCo's own contacts).
 """
 
 from __future__ import annotations
@@ -316,15 +323,15 @@ def ncon_view(model, data) -> np.ndarray | None:
     is found, not assumed: among the int32 slots between the struct's timer statistics
     and its energy (two arrays the bindings do view in place, so every slot between them
     lies inside the struct), it is the one slot that equals ``ncon`` in a scratch
-    ``mjData`` of the same model without contacts and with two different numbers of them
-    (vehicles set into each other). Returns None where no single slot matches (the
-    caller then reads ``data.ncon`` from Python), or where the model cannot be made to
-    touch (fewer than three vehicles).
+    ``mjData`` without contacts and with two different numbers of them (:func:`_probe`:
+    spheres set into each other; the struct's layout is the library's, whatever the
+    model). Returns None where no single slot matches (the caller then reads
+    ``data.ncon`` from Python).
     """
     global _NCON_OFFSET
     base = data._address
     if _NCON_OFFSET is None:
-        found = _find_ncon_offset(model, data)
+        found = _find_ncon_offset()
         if not found:
             return None
         _NCON_OFFSET = found
@@ -337,42 +344,228 @@ def ncon_view(model, data) -> np.ndarray | None:
 _NCON_OFFSET: int | None = None
 
 
-def _find_ncon_offset(model, data) -> int:
-    """:func:`ncon_view`'s search; the offset in bytes, or 0 where it fails."""
+def _addr(a: np.ndarray) -> int:
+    """Address of a numpy view's first element."""
+    return int(a.__array_interface__["data"][0])
+
+
+@functools.lru_cache(maxsize=None)
+def _probe():
+    """A scratch model and ``mjData`` for the searches of MuJoCo's struct layout: four free
+    spheres (radius 0.1 m) that collide with each other."""
     import mujoco
 
-    def addr(a: np.ndarray) -> int:
-        return int(a.__array_interface__["data"][0])
+    bodies = "".join(f'<body pos="{10 * i} 0 10"><freejoint/><geom type="sphere" size="0.1"/></body>'
+                     for i in range(4))
+    model = mujoco.MjModel.from_xml_string(f"<mujoco><worldbody>{bodies}</worldbody></mujoco>")
+    return model, mujoco.MjData(model)
 
-    base = data._address
-    lo = addr(data.timer.duration) - base
-    hi = addr(data.energy) - base
+
+def _touching(touching: int):
+    """:func:`_probe`'s ``mjData`` with its spheres 10 m apart, 10 m up, but ``touching`` of
+    them set into sphere 0 (1 cm apart each), kinematics and collisions done
+    (``mj_forward``): 0, 1 and 3 contacts for 0, 1 and 2 touching."""
+    import mujoco
+
+    model, scratch = _probe()
+    mujoco.mj_resetData(model, scratch)
+    for i in range(4):
+        scratch.qpos[7 * i:7 * i + 7] = (10.0 * i, 0.0, 10.0, 1.0, 0.0, 0.0, 0.0)
+    for i in range(touching):
+        scratch.qpos[7 * (i + 1):7 * (i + 1) + 3] = (0.01 * (i + 1), 0.0, 10.0)
+    mujoco.mj_forward(model, scratch)
+    return scratch
+
+
+def _find_ncon_offset() -> int:
+    """:func:`ncon_view`'s search; the offset in bytes, or 0 where it fails."""
+    scratch = _probe()[1]
+    base = scratch._address
+    lo = _addr(scratch.timer.duration) - base
+    hi = _addr(scratch.energy) - base
     if not 0 < lo < hi or (hi - lo) % 4:
         return 0
-    scratch = mujoco.MjData(model)
-    s_base = scratch._address
-    slots = (ctypes.c_int32 * ((hi - lo) // 4)).from_address(s_base + lo)
-    roots = [b for b in range(1, model.nbody) if model.body_parentid[b] == 0 and model.body_jntnum[b] == 1
-             and model.jnt_type[model.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE]
-    if len(roots) < 3:
-        return 0
-    qadr = [int(model.jnt_qposadr[model.body_jntadr[b]]) for b in roots]
+    slots = (ctypes.c_int32 * ((hi - lo) // 4)).from_address(base + lo)
     candidates = None
+    counts = set()
     for touching in (0, 1, 2):
-        mujoco.mj_resetData(model, scratch)
-        for i, a in enumerate(qadr):  # apart: 10 m in x, 10 m up
-            scratch.qpos[a:a + 7] = (10.0 * i, 0.0, 10.0, 1.0, 0.0, 0.0, 0.0)
-        for i in range(touching):  # vehicle i + 1 into vehicle 0, a little apart each
-            scratch.qpos[qadr[i + 1]:qadr[i + 1] + 3] = (0.01 * (i + 1), 0.0, 10.0)
-        mujoco.mj_forward(model, scratch)
+        _touching(touching)
+        counts.add(scratch.ncon)
         match = {k for k in range(len(slots)) if slots[k] == scratch.ncon}
         candidates = match if candidates is None else candidates & match
-        if touching and scratch.ncon == 0:
-            return 0  # the vehicles do not collide in this model: nothing told apart
-    if len(candidates or ()) != 1:
-        return 0
+    if len(counts) != 3 or len(candidates or ()) != 1:
+        return 0  # the counts do not tell the slots apart
     (k,) = candidates
     return lo + 4 * k
+
+
+def contact_layout(model, data) -> np.ndarray | None:
+    """Where compiled code finds MuJoCo's contacts: (4,) int64, or None where not found.
+
+    Entries: the byte offset in ``mjData`` of its ``contact`` pointer (the array of the
+    ``ncon`` detected contacts, in the arena), the size of one ``mjContact`` (the
+    stride of the bindings' ``contact`` views), and the byte offsets in it of
+    ``geom[0]`` and ``exclude``. The struct's sizes come from the bindings' views of a
+    scratch ``mjData`` with contacts (:func:`_probe`); the pointer's place from the
+    struct's layout (``mjdata.h``): after ``energy`` come the pointers ``buffer``,
+    ``arena``, ``qpos`` and more, ``contact`` the first of them that points into the
+    arena. It is the first slot from ``qpos`` on that holds the scratch's contact
+    address (the pointers before it point into the main buffer), the same with two
+    different numbers of contacts, and ``data`` has its ``qpos`` pointer where the
+    scratch has its own. None where any of this does not hold (the plant then checks
+    contacts from Python). ``model`` is ``data``'s (the layout is the library's).
+    """
+    global _CONTACT_LAYOUT
+    if _CONTACT_LAYOUT is None:
+        _CONTACT_LAYOUT = _find_contact_layout()
+    if not _CONTACT_LAYOUT:
+        return None
+    qpos_slot = ctypes.c_uint64.from_address(data._address + _CONTACT_LAYOUT[4]).value
+    if model.nq == 0 or qpos_slot != _addr(data.qpos):
+        return None
+    return np.array(_CONTACT_LAYOUT[:4], dtype=np.int64)
+
+
+#: :func:`contact_layout`'s finding for the loaded library (None until searched; an
+#: empty tuple where the search failed): the contact pointer's offset, the stride, the
+#: geom and exclude offsets, the qpos pointer's offset [bytes].
+_CONTACT_LAYOUT: tuple | None = None
+
+
+def _find_contact_layout() -> tuple:
+    """:func:`contact_layout`'s search on :func:`_probe`'s ``mjData``; an empty tuple where it fails."""
+    scratch = _probe()[1]
+    base = scratch._address
+    qpos_off = _addr(scratch.energy) + scratch.energy.nbytes + 16 - base  # buffer, arena, then qpos
+    if ctypes.c_uint64.from_address(base + qpos_off).value != _addr(scratch.qpos):
+        return ()
+    found = None
+    for touching in (1, 2):
+        _touching(touching)
+        if scratch.ncon < touching:
+            return ()
+        con = scratch.contact
+        first = _addr(con.dist)  # dist is the struct's first field
+        stride = con.geom.strides[0]
+        layout = (stride, _addr(con.geom) - first, _addr(con.exclude) - first)
+        if con.dist.strides[0] != stride or con.exclude.strides[0] != stride or con.geom.strides[1] != 4:
+            return ()
+        slot = None
+        for k in range(512):  # stops at the first match: within the struct's pointers
+            off = qpos_off + 8 * k
+            if ctypes.c_uint64.from_address(base + off).value == first:
+                slot = off
+                break
+        if slot is None or (found is not None and found != (slot, *layout)):
+            return ()
+        found = (slot, *layout)
+        # the offsets read back what the views show, contact by contact
+        for c in range(scratch.ncon):
+            p = first + c * stride
+            g = (ctypes.c_int32.from_address(p + layout[1]).value, ctypes.c_int32.from_address(p + layout[1] + 4).value)
+            if g != tuple(int(x) for x in con.geom[c]) or ctypes.c_int32.from_address(p + layout[2]).value != con.exclude[c]:
+                return ()
+    return (*found, qpos_off)
+
+
+@intrinsic
+def _load_i64(typingctx, addr):  # pragma: no cover - compiled
+    """The 64-bit integer stored at address ``addr`` (an integer at run time)."""
+    if not isinstance(addr, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        return builder.load(builder.inttoptr(args[0], i64.as_pointer()))
+
+    return types.int64(addr), codegen
+
+
+@intrinsic
+def _load_i32(typingctx, addr):  # pragma: no cover - compiled
+    """The 32-bit integer (C's int) stored at address ``addr``, widened to int64."""
+    if not isinstance(addr, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i32 = ir.IntType(32)
+        return builder.sext(builder.load(builder.inttoptr(args[0], i32.as_pointer())), ir.IntType(64))
+
+    return types.int64(addr), codegen
+
+
+@njit(cache=True)
+def vehicle_contact(data, layout, n, geom_vehicle, step, hit):  # pragma: no cover - compiled
+    """Record the first contact between two vehicles' hulls among MuJoCo's ``n`` contacts.
+
+    ``MujocoPlant._vehicle_contact`` compiled: a contact counts when both its geoms
+    belong to vehicles (``geom_vehicle`` >= 0), two different ones, and MuJoCo does not
+    exclude it (``exclude == 0``; a contact in the margin's gap is no touch). Contacts
+    with the ground, within one vehicle or of flex elements (geom id -1) do not.
+
+    Parameters
+    ----------
+    data : int
+        Address of the ``mjData``.
+    layout : (4,) int64 ndarray
+        :func:`contact_layout`.
+    n : int
+        MuJoCo's contact count ``ncon``.
+    geom_vehicle : (ngeom,) int64 ndarray
+        The vehicle row of each geom, -1 for none (``VehicleHulls.geom_vehicle``).
+    step : int
+        The physics step of the state whose contacts these are (recorded with them).
+    hit : (3,) int64 ndarray
+        Out, where a hull contact is found: the step and the two vehicle rows (smaller first).
+    """
+    base = _load_i64(data + layout[0])
+    stride, g_off, x_off = layout[1], layout[2], layout[3]
+    ng = geom_vehicle.shape[0]
+    for c in range(n):
+        p = base + c * stride
+        if _load_i32(p + x_off) != 0:
+            continue
+        g1 = _load_i32(p + g_off)
+        g2 = _load_i32(p + g_off + 4)
+        if g1 < 0 or g2 < 0 or g1 >= ng or g2 >= ng:
+            continue
+        a = geom_vehicle[g1]
+        b = geom_vehicle[g2]
+        if a >= 0 and b >= 0 and a != b:
+            hit[0] = step
+            hit[1] = min(a, b)
+            hit[2] = max(a, b)
+            return
+
+
+@njit(cache=True)
+def physics_steps(mj, n_physics, k_physics, ncon, contacts, geom_vehicle, hit):  # pragma: no cover - compiled
+    """``n_physics`` calls of MuJoCo's ``mj_step``, each followed by the contact check.
+
+    After each step MuJoCo's contact count is read (``ncon``, a view); only where it is
+    above zero, and no hull contact is recorded yet, are the contacts looked through
+    (:func:`vehicle_contact`). MuJoCo's contacts after an ``mj_step`` are those of the
+    state the step started from (collision detection runs in its ``mj_forward``, before
+    the integration), so a contact found after step ``k_physics + s`` is recorded with
+    step ``k_physics + s``: the time of the state that touches.
+
+    Parameters
+    ----------
+    mj : (3,) int64 ndarray
+        Addresses of ``mj_step``, the ``mjModel`` and the ``mjData``.
+    n_physics : int
+        Physics steps [-].
+    k_physics : int
+        Physics steps taken before the first [-].
+    ncon : (1,) int32 ndarray
+        A view of ``mjData.ncon`` (:func:`ncon_view`).
+    contacts, geom_vehicle, hit
+        As :func:`vehicle_contact` takes them (``hit[0] < 0``: none recorded yet).
+    """
+    for s in range(n_physics):
+        _call_mj_step(mj[0], mj[1], mj[2])
+        if ncon[0] > 0 and hit[0] < 0:
+            vehicle_contact(mj[2], contacts, ncon[0], geom_vehicle, k_physics + s, hit)
 
 
 @njit(cache=True)
@@ -422,8 +615,13 @@ def exact_separation(mj_kin, mj_dist, model, data, close, n_close, gap, rsum, ge
 @njit(cache=True, error_model="numpy")
 def plant_steps(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, pref, rotor_est,
                 thrust, status, out, rot, sat_count, ctrl, loss, xfrc, force, air, drag,
-                mj, n_physics, k_physics, physics_dt, dw, act_force):  # pragma: no cover - compiled
+                mj, n_physics, k_physics, physics_dt, dw, act_force,
+                ncon, contacts, geom_vehicle, hit):  # pragma: no cover - compiled
     """``n_steps`` inner steps, each :func:`plant_inner_step` then ``n_physics`` ``mj_step`` calls.
+
+    The contacts are checked after every ``mj_step`` (:func:`physics_steps`): the first
+    contact between two vehicles' hulls is recorded in ``hit`` with its physics step,
+    and the steps go on to the end (the caller reports it).
 
     Parameters
     ----------
@@ -449,6 +647,8 @@ def plant_steps(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, p
         The downwash coefficients (:func:`downwash_into`); empty: no downwash.
     act_force : (M, 4) ndarray
         The rotor thrusts MuJoCo applies [N] (a view of ``actuator_force``), for the downwash.
+    ncon, contacts, geom_vehicle, hit
+        The contact check's, as :func:`physics_steps` takes them.
     """
     for s in range(n_steps):
         t = (k_physics + s * n_physics) * physics_dt
@@ -456,8 +656,7 @@ def plant_steps(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, p
                          thrust, status, out, rot, sat_count, ctrl, loss, t, xfrc, force, air, drag)
         if dw.shape[0] > 0:
             downwash_into(qpos, act_force, dw, xfrc)
-        for _ in range(n_physics):
-            _call_mj_step(mj[0], mj[1], mj[2])
+        physics_steps(mj, n_physics, k_physics + s * n_physics, ncon, contacts, geom_vehicle, hit)
 
 
 @njit(cache=True)
@@ -589,13 +788,14 @@ def period_end(qpos, qvel, state, pairs, rsum, gap, close, bound, sep_out, warn,
 @njit(cache=True, error_model="numpy")
 def plant_period(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, pref, rotor_est,
                  thrust, status, out, rot, sat_count, ctrl, loss, xfrc, force, air, drag,
-                 mj, n_physics, k_physics, physics_dt, dw, act_force,
+                 mj, n_physics, k_physics, physics_dt, dw, act_force, ncon, contacts, geom_vehicle, hit,
                  state, pairs, rsum, gap, close, bound, sep_out, warn, fatal, limits):  # pragma: no cover - compiled
     """The rest of a law period in one call: :func:`plant_steps`, then :func:`period_end`.
 
-    Arguments as those two functions take them; returns :func:`period_end`'s status.
+    Arguments as those two functions take them; returns :func:`period_end`'s status
+    (a hull contact is in ``hit``, for the caller to report).
     """
     plant_steps(par, kv, qpos, qvel, cmdff, ref, k, n_steps, flags, dt, integ, pref, rotor_est,
                 thrust, status, out, rot, sat_count, ctrl, loss, xfrc, force, air, drag,
-                mj, n_physics, k_physics, physics_dt, dw, act_force)
+                mj, n_physics, k_physics, physics_dt, dw, act_force, ncon, contacts, geom_vehicle, hit)
     return period_end(qpos, qvel, state, pairs, rsum, gap, close, bound, sep_out, warn, fatal, limits)
