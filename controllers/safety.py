@@ -50,7 +50,11 @@ import numpy as np
 #: Radius of the sphere about the centre of mass that holds the whole vehicle in any
 #: attitude: the flat cylinder (radius 0.228 + 0.13 m, half-height 0.02 m) around the
 #: rotor discs of radius 0.13 m centred at (+-0.14, +-0.18) m (models/README.md) [m].
-HULL_RADIUS = math.hypot(math.hypot(0.14, 0.18) + 0.13, 0.02)
+#: ``HULL_DISC_RADIUS`` is the cylinder's radius [m].
+HULL_DISC_RADIUS = math.hypot(0.14, 0.18) + 0.13
+#: Half the flat hull's height [m].
+HULL_HALF_HEIGHT = 0.02
+HULL_RADIUS = math.hypot(HULL_DISC_RADIUS, HULL_HALF_HEIGHT)
 #: Centre distance above which two hulls cannot touch, whatever their attitude [m].
 HULL_DIAMETER = 2.0 * HULL_RADIUS
 

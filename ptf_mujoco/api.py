@@ -82,6 +82,7 @@ from ptf_controllers.design import PTFDesign
 from ptf_mujoco.base.errors import ScenarioError
 from ptf_mujoco.flight.summary import ControllerRun, RunSummary
 from ptf_mujoco.scenario import ControllerSpec, Scenario
+from ptf_mujoco.scenario.controllers import vertical_scales
 from ptf_mujoco.scenario.tomltable import Table
 
 __all__ = ["FlightResult", "design", "fly", "fly_spec", "load_scenario", "sweep"]
@@ -386,8 +387,10 @@ def _spec_for(scenario: Scenario, controller: Any, realisation: str | None) -> C
     if real == "reference":  # track as the scenario's own reference realisation does, where it has one
         ref = next((s for s in specs if s.realisation == "reference"), None)
         separation = ref.separation if ref is not None else separation
-    return ControllerSpec("python", label, law_object=controller, realisation=real, separation=separation,
-                          safety="cbf" if scenario.plant == "mujoco" else "none")
+    spec = ControllerSpec("python", label, law_object=controller, realisation=real, separation=separation,
+                          safety="cbf" if scenario.plant == "mujoco" else "none", safety_vertical_scale=None)
+    # the filter's vertical scale as the scenario's own controllers get it (derived from the downwash)
+    return vertical_scales((spec,), scenario.mujoco is not None and scenario.mujoco.downwash)[0]
 
 
 def fly(scenario: Scenario | str | Path, controller: str | int | Callable | None = None, *,

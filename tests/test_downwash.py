@@ -207,9 +207,9 @@ def test_a_run_with_downwash_samples_and_records_the_force_on_each_vehicle(tmp_p
 # --- the collision filter's vertical spacing ----------------------------------------------
 
 from ptf_mujoco.vehicle.downwash import (  # noqa: E402
-    SAG_SHARE,
     filter_spacing,
     force_step_peak,
+    hull_reach,
     vertical_scale,
     vertical_spacing,
 )
@@ -240,32 +240,38 @@ def test_the_force_step_against_the_second_order_response_and_scipy():
     assert x.max() < peak
 
 
-def test_the_spacing_is_where_the_models_own_force_sags_a_vehicle_by_the_budget():
-    # Independent of the closed-form inversion: the model's force (DownwashModel.forces) on a
-    # vehicle directly below a hovering X2 at the spacing, through the cascade's peak, is the
-    # budget share * settle_tol; 1 mm higher it is more, 1 mm lower less (rel 1e-9: the
-    # inversion is exact up to rounding)
+#: The X2's flat hull (controllers/safety.py, from models/README.md): radius 0.358 m, half-height 0.02 m.
+DISC, HALF = math.hypot(0.14, 0.18) + 0.13, 0.02
+TILT = math.radians(35.0)  # hexagon_case1's tilt_max_deg
+
+
+def test_the_spacing_leaves_the_tilted_hulls_clear_of_each_other_under_the_models_own_push():
+    # Independent of the root finder: at the spacing, the model's own force (DownwashModel.forces)
+    # on a vehicle directly below a hovering X2, through the cascade's peak, pushes it down by
+    # exactly the spacing minus the two hulls' reach at the tilt limit (rel 1e-9: a root to 1e-12 m)
     dw = DownwashModel(X2_SPAN)
-    k, tol = 7.4057 / 2, 0.10
+    k = 7.4057 / 2
     peak = force_step_peak(KP, KI, setpoint_weight=B, track_gain=k, motor_tau=TAU)
     mass = X2_HOVER / G
+    reach = 2 * hull_reach(DISC, HALF, TILT)
+    # the reach by hand: 0.358 sin 35 + 0.02 cos 35 = 0.2217 m per hull
+    assert reach == pytest.approx(2 * (0.35806 * 0.573576 + 0.02 * 0.819152), rel=1e-4)
 
-    def sag(dz):
+    def push(dz):
         pos = np.array([[0.0, 0.0, 3.0 + dz], [0.0, 0.0, 3.0]])
         return -dw.forces(pos, np.array([X2_HOVER, X2_HOVER]))[1, 2] / mass * peak
 
-    for share in (SAG_SHARE, 0.5, 0.25):
-        dz = vertical_spacing(dw, peak=peak, gravity=G, settle_tol=tol, share=share)
-        assert sag(dz) == pytest.approx(share * tol, rel=1e-9)
-        assert sag(dz - 1e-3) > share * tol > sag(dz + 1e-3)
-    # the default budget on the X2: about 0.93 m, between the 0.5 m and 1 m of the model's
-    # figures (5.8 N and 3.9 N) with the ~4.1 N the budget allows (0.1 m / 0.024 m per N)
-    dz = vertical_spacing(dw, peak=peak, gravity=G, settle_tol=tol)
-    assert 0.5 < dz < 1.0
-    assert X2_HOVER * float(dw.fraction(dz, 0.0)) == pytest.approx(tol * mass / peak, rel=1e-9)
-    # physical bound: a budget above what the wake at the rotor plane can push (2/3 of the
-    # weight for a coaxial pair) needs no spacing at all
-    assert vertical_spacing(dw, peak=peak, gravity=G, settle_tol=10.0) == 0.0
+    dz = vertical_spacing(dw, peak=peak, gravity=G, reach=reach)
+    assert dz - reach == pytest.approx(push(dz), rel=1e-9)
+    # physical bounds: more than the hulls' reach, less than the reach plus the push of the
+    # strongest wake the model has (the whole thrust at the rotor plane, g * peak)
+    assert reach < dz < reach + G * peak
+    # for the X2 under hexagon_case1's loop: 0.44 m of hulls and 0.12-0.14 m of push (5.6 N of
+    # the model at 0.5-0.6 m, 0.024 m per N), so 0.55-0.6 m: the filter's old 2.0 at D = 1.1 m
+    assert 0.55 < dz < 0.60
+    assert vertical_scale(1.1, dz) == pytest.approx(1.1 / dz)
+    with pytest.raises(ValueError, match="reach"):
+        vertical_spacing(dw, peak=peak, gravity=G, reach=0.0)
 
 
 def test_the_filters_ellipsoid_holds_the_wake_below_its_axis_value():
@@ -276,7 +282,7 @@ def test_the_filters_ellipsoid_holds_the_wake_below_its_axis_value():
     dw = DownwashModel(X2_SPAN)
     dist = 1.1
     dz = vertical_spacing(dw, peak=force_step_peak(KP, KI, setpoint_weight=B, track_gain=3.7, motor_tau=TAU),
-                          gravity=G, settle_tol=0.1)
+                          gravity=G, reach=2 * hull_reach(DISC, HALF, TILT))
     s = vertical_scale(dist, dz)
     assert s == pytest.approx(dist / dz)
     th = np.linspace(0.0, math.pi / 2, 2001)
@@ -303,12 +309,13 @@ def test_the_scenario_default_and_what_flies(tmp_path):
     info = flown_for(sc, spec, env).flown["safety"]
     # what flies: the spacing of the plant's own wake and inner loop under the tracking law's
     # slope (inner bandwidth / separation), and s = D / spacing
-    dz = filter_spacing(plant.downwash, plant.design, gravity=plant.params.gravity, settle_tol=sc.settle_tol,
-                        track_gain=env.inner_bandwidth / spec.separation)
+    dz = filter_spacing(plant.downwash, plant.design, gravity=plant.params.gravity,
+                        track_gain=env.inner_bandwidth / spec.separation, tilt=sc.mujoco.tilt_max,
+                        disc_radius=DISC, half_height=HALF)
     assert info["vertical_scale_from"] == "downwash"
     assert info["vertical_spacing"] == pytest.approx(dz, rel=1e-12)
     assert info["vertical_scale"] == pytest.approx(info["distance"] / dz, rel=1e-12)
-    assert 0.5 < dz < 1.0  # (the bound of the test above, for the X2)
+    assert 0.55 < dz < 0.60  # (the bound of the test above, for the X2)
     # an explicit scale wins; without downwash the old default, 2
     given = load_scenario(write_toml(tmp_path, "[[controllers]]\nkind = 'ptf'\ntp = 7.0\nalpha = 1.5\n"
                                      "sign = 'tanh'\nrealisation = 'reference'\nsafety_vertical_scale = 1.5\n",

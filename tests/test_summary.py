@@ -96,7 +96,10 @@ def _nested(entry: dict, path: tuple):
 
 @pytest.fixture(scope="module")
 def mujoco_run():
+    # without the downwash: the entry pins the run loop and the plant as they were written
+    # (the default's downwash and the spacing derived from it are tests/test_downwash.py's)
     sc = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0)
+    sc = dataclasses.replace(sc, mujoco=dataclasses.replace(sc.mujoco, downwash=False))
     plant = make_plant(sc)
     return sc, plant, run_controller(sc, sc.controllers[0], plant)
 
@@ -194,14 +197,17 @@ def test_the_fields_have_their_types(mujoco_run, kinematic_run):
 
 def test_a_failed_run_has_its_collision_and_its_types():
     sc = load_scenario(SCENARIOS / "hexagon_unfiltered.toml", duration=1.0)
+    sc = dataclasses.replace(sc, mujoco=dataclasses.replace(sc.mujoco, downwash=False))  # (as the entry was written)
     rec = run_controller(sc, sc.controllers[0]).summary_record
     _assert_typed(rec)
-    # the reference run collided: follower3 and follower4 at 0.4 s (the entry before the change)
-    assert rec.status == "failed" and rec.reason == "collision: follower3 and follower4 touch at t = 0.400 s"
-    assert rec.collision == Collision(("follower3", "follower4"), 0.4) and rec.t_end == 0.4
+    # the reference run collided: follower3 and follower4, first touching at the physics step
+    # of 0.390 s, within the law period that ends at 0.4 s (the end of the flight)
+    assert rec.status == "failed" and rec.reason == "collision: follower3 and follower4 touch at t = 0.390 s"
+    assert rec.collision.vehicles == ("follower3", "follower4") and rec.t_end == 0.4
+    assert rec.collision.t == pytest.approx(0.39, abs=1e-9)
     entry = rec.to_dict()
     assert list(entry)[13:17] == ["status", "t_end", "reason", "collision"]
-    assert entry["collision"] == {"vehicles": ["follower3", "follower4"], "t": 0.4}
+    assert entry["collision"] == {"vehicles": ["follower3", "follower4"], "t": rec.collision.t}
     assert entry["min_hull_separation"] == -0.006114228954200772  # the reference: 6 mm of penetration
 
 

@@ -69,12 +69,12 @@ def test_hovering_vehicle_holds_position_and_leans_into_steady_wind(wind_x):
 
 def _translating(speed_x: float, duration: float | None = None):
     """hexagon_case1 (``duration`` [s]: shortened) with the followers at their slots and the
-    leader's plan a constant velocity (speed_x, 0, 0); no wind, no force disturbance."""
+    leader's plan a constant velocity (speed_x, 0, 0); no wind, no force disturbance, no downwash."""
     base = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=duration)
     zero = np.zeros(3)
     lv = dataclasses.replace(base.leader_velocity, offset=np.array([speed_x, 0.0, 0.0]), cos=zero, sin=zero)
-    mj = dataclasses.replace(base.mujoco, force_disturbance=dataclasses.replace(
-        base.mujoco.force_disturbance, offset=zero, cos=zero, sin=zero))
+    mj = dataclasses.replace(base.mujoco, downwash=False, force_disturbance=dataclasses.replace(
+        base.mujoco.force_disturbance, offset=zero, cos=zero, sin=zero))  # (drag alone: no wakes either)
     assert not np.any(mj.wind.mean) and mj.wind.sinusoid is None and mj.wind.dryden is None
     return dataclasses.replace(base, leader_velocity=lv, follower_positions=base.leader_position + base.offsets,
                                mujoco=mj)

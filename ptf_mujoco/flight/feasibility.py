@@ -115,6 +115,8 @@ def predict_settling(
     dt: float,
     substeps: int = 1,
     lag_scale: float = 1.0,
+    downwash=None,
+    gravity: float = 9.81,
 ) -> float:
     """Settling time of a realised law on an envelope-limited model of the vehicles [s].
 
@@ -125,7 +127,10 @@ def predict_settling(
     velocity PI with setpoint weight 1 and its conditional anti-windup, the desired
     horizontal acceleration clipped to ``accel_max`` (the tilt limit), and the closed
     attitude loop as a first-order lag of its -3 dB bandwidth between desired and
-    actual acceleration. The leader flies its plan exactly; no disturbance. The result
+    actual acceleration. With ``downwash`` (a :class:`~ptf_mujoco.vehicle.downwash.DownwashModel`)
+    every vehicle above another hovers and its wake pushes the one below down, by ``gravity``
+    times its share, held over each law period. The leader flies its plan exactly; no other
+    disturbance. The result
     is the first time after which max_i |xi_i| stays <= settle_tol (inf if not within
     ``horizon``), checked against the simulation over the envelope sweep.
     """
@@ -152,6 +157,9 @@ def predict_settling(
         if k == n_steps:
             break
         u = flown.command(t[k], dt, law, pb, p0[k], v, v0[k])
+        wake = 0.0
+        if downwash is not None:  # hovering thrusts of like vehicles: the force per unit mass
+            wake = -downwash.forces(np.vstack([p0[k], p]), np.full(len(p) + 1, gravity))[1:, 2]
         sh = np.hypot(u[:, 0], u[:, 1])
         u[:, :2] *= (speed_max / np.maximum(sh, speed_max))[:, None]
         np.clip(u[:, 2], -vspeed_max, vspeed_max, out=u[:, 2])
@@ -167,6 +175,7 @@ def predict_settling(
             integ += np.where(freeze, 0.0, ki * err * h)
             acc += att * (want - acc)
             v += h * acc
+            v[:, 2] -= h * wake
             p += h * v
     err = np.sqrt(sq)  # sqrt is monotone and correctly rounded: sqrt of the max = max of the sqrts
     above = np.flatnonzero(err > settle_tol)
@@ -268,7 +277,7 @@ def _downwash_spacing(scenario, spec, envelope: VehicleEnvelope):
     """The filter's vertical spacing from the wake these vehicles fly in (None without one)."""
     if envelope.downwash is None or envelope.design is None:
         return None
-    from ptf_controllers.safety import VerticalSpacing
+    from ptf_controllers.safety import HULL_DISC_RADIUS, HULL_HALF_HEIGHT, VerticalSpacing
     from ptf_mujoco.vehicle.downwash import SCALE_MAX, filter_spacing
 
     # the tracking law's slope where the law flies on reference states (realise's rule); the
@@ -276,8 +285,9 @@ def _downwash_spacing(scenario, spec, envelope: VehicleEnvelope):
     k = 0.0
     if spec.realisation == "reference":
         k = envelope.inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
-    dz = filter_spacing(envelope.downwash, envelope.design, gravity=envelope.gravity,
-                        settle_tol=scenario.settle_tol, track_gain=k)
+    tilt = math.atan(envelope.accel_max / envelope.gravity)  # accel_max = g tan(tilt_max)
+    dz = filter_spacing(envelope.downwash, envelope.design, gravity=envelope.gravity, track_gain=k, tilt=tilt,
+                        disc_radius=HULL_DISC_RADIUS, half_height=HULL_HALF_HEIGHT)
     return VerticalSpacing(dz, scale_max=SCALE_MAX, source="downwash")
 
 
@@ -320,7 +330,7 @@ class Preview:
             flown, offsets=sc.offsets, follower_positions=sc.follower_positions, leader_path=self.path,
             leader_velocity=sc.leader_velocity, speed_max=env.speed_max, vspeed_max=env.vspeed_max,
             accel_max=self.accel, inner=self.envelope.design, settle_tol=sc.settle_tol, horizon=self.horizon,
-            dt=self.dt, lag_scale=lag_scale,
+            dt=self.dt, lag_scale=lag_scale, downwash=env.downwash, gravity=env.gravity,
         )
 
     def _compiled(self, flown, compiled) -> tuple[float, ...]:
@@ -348,9 +358,16 @@ class Preview:
             np.ascontiguousarray(sc.follower_positions, dtype=float), np.ascontiguousarray(sc.offsets, dtype=float),
             p0, v0, self.dt, env.speed_max, env.vspeed_max, self.accel,
             np.asarray(inner.vel_kp, dtype=float), np.asarray(inner.vel_ki, dtype=float), att, 1,
-            sc.settle_tol, QUIET_FRACTION * sc.settle_tol, quiet_steps, settle,
+            sc.settle_tol, QUIET_FRACTION * sc.settle_tol, quiet_steps, settle, _wake_coefficients(env),
         )
         return tuple(float(s) for s in settle)
+
+
+def _wake_coefficients(envelope: VehicleEnvelope) -> np.ndarray:
+    """The preview kernel's wake constants: spread, origin [m], span radius [m] (0: none), g [m/s^2]."""
+    if envelope.downwash is None:
+        return np.zeros(4)
+    return np.array([*envelope.downwash.coefficients, envelope.gravity], dtype=float)
 
 
 def _compiled_spec(flown):

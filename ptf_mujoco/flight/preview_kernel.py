@@ -64,9 +64,36 @@ def quiet_window(track_gain: float, reference_rate: float) -> float:
 
 
 @njit(cache=True)
+def wake_accel_into(p, p0, dw, out):  # pragma: no cover - compiled
+    """The downward acceleration [m/s^2] the others' wakes give each follower, into ``out`` (N,).
+
+    ``p`` (N, 3) the followers' and ``p0`` (3,) the leader's positions [m]; ``dw`` as
+    :func:`preview_brackets` has it. Every vehicle above hovers (thrust m g of like
+    vehicles), so follower i takes g * sum_up (1 - exp(-R^2 / sigma^2)) exp(-r^2 / sigma^2)
+    (:meth:`ptf_mujoco.vehicle.downwash.DownwashModel.forces` per unit mass).
+    """
+    spread, origin, span, g = dw[0], dw[1], dw[2], dw[3]
+    span2 = span * span
+    n = p.shape[0]
+    for lo in range(n):
+        share = 0.0
+        for up in range(-1, n):
+            q = p0 if up < 0 else p[up]
+            dz = q[2] - p[lo, 2]
+            if up == lo or not dz > 0.0:
+                continue
+            sg = spread * (dz + origin)
+            s2 = sg * sg
+            dx = q[0] - p[lo, 0]
+            dy = q[1] - p[lo, 1]
+            share += -math.expm1(-span2 / s2) * math.exp(-(dx * dx + dy * dy) / s2)
+        out[lo] = g * share
+
+
+@njit(cache=True)
 def preview_brackets(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, use_filter, cfg,
                      p_init, offsets, p0tab, v0tab, dt, speed_max, vspeed_max, accel_max, kp, ki, att,
-                     substeps, tol, quiet_tol, quiet_steps, settle):  # pragma: no cover - compiled
+                     substeps, tol, quiet_tol, quiet_steps, settle, dw):  # pragma: no cover - compiled
     """Settling time of every bracket of the preview, written into ``settle`` (B,) [s].
 
     Parameters
@@ -103,6 +130,11 @@ def preview_brackets(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, 
     settle : (B,) ndarray
         Out: the first time after which max_i |xi_i| stays <= tol [s] (inf: never
         within the horizon).
+    dw : (4,) ndarray
+        The wake between the vehicles: ``DownwashModel.coefficients`` (spread, origin [m],
+        span radius [m]) and g [m/s^2]; a span radius <= 0 for none. Each vehicle above
+        another (the leader included) hovers (thrust m g), and the one below takes
+        g times its share (:func:`wake_accel_into`), held over the law period.
 
     Returns
     -------
@@ -123,6 +155,7 @@ def preview_brackets(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, 
     quiet = np.zeros(n_b, dtype=np.int64)
     pb = np.empty((n_f, 3))
     u = np.empty((n_f, 3))
+    wake = np.zeros(n_f)
     want = np.empty(3)
     err = np.empty(3)
     for j in range(n_b):
@@ -165,6 +198,8 @@ def preview_brackets(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, 
                 u[i, 0] *= f
                 u[i, 1] *= f
                 u[i, 2] = min(max(u[i, 2], -vspeed_max), vspeed_max)
+            if dw[2] > 0.0:
+                wake_accel_into(p[j], p0tab[k], dw, wake)
             for _ in range(substeps):
                 for i in range(n_f):
                     for a in range(3):
@@ -181,6 +216,8 @@ def preview_brackets(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, 
                         integ[j, i, a] += 0.0 if freeze else ki[a] * err[a] * h
                         acc[j, i, a] += att[j] * (want[a] - acc[j, i, a])
                         v[j, i, a] += h * acc[j, i, a]
+                        if a == 2:
+                            v[j, i, a] -= h * wake[i]  # (the numpy preview's order)
                         p[j, i, a] += h * v[j, i, a]
         if k < n_steps and all_quiet:
             k += 1

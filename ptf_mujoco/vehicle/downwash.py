@@ -156,15 +156,6 @@ class DownwashModel:
 
 # --- the collision filter's vertical spacing -----------------------------------------------
 
-#: Share of the settling tolerance that the wake may push a vehicle off its track by, at the
-#: filter's vertical spacing directly below another vehicle [-]: the whole tolerance, so that a
-#: wake alone never takes a vehicle that passes under another out of it. No slot of a formation
-#: lies under another's (the hexagon's pairs are 1.5 m apart horizontally, where the wake is
-#: 1e-6 of its axis value), so the wake is met while assembling, before T_p. A quarter of the
-#: tolerance (3.49 m for the X2 under hexagon_case1's tracking law, s = 0.32) leaves no
-#: way round a stacked pair: the filter's ellipsoid then traps followers (hexagon_case1's
-#: preview never settles at s <= 0.5; docs/safety.md).
-SAG_SHARE = 1.0
 #: The largest vertical scale the spacing gives (a wake too weak to matter at any distance):
 #: the scenario's upper limit of ``safety_vertical_scale`` (the hull's aspect ratio is larger).
 SCALE_MAX = 10.0
@@ -230,35 +221,44 @@ def force_step_peak(kp: float, ki: float, *, setpoint_weight: float, track_gain:
     return peak
 
 
-def vertical_spacing(model: DownwashModel, *, peak: float, gravity: float, settle_tol: float,
-                     share: float = SAG_SHARE) -> float:
-    """The vertical distance [m] below which the wake would push a vehicle off its track by more than ``share * settle_tol``.
+def hull_reach(disc_radius: float, half_height: float, tilt: float) -> float:
+    """How far a flat hull reaches above (or below) its centre at tilt ``tilt`` [rad] [m]:
+    ``disc_radius sin(tilt) + half_height cos(tilt)``."""
+    return disc_radius * math.sin(tilt) + half_height * math.cos(tilt)
 
-    Two like vehicles hover one above the other (the upper one's thrust is the lower one's
-    weight, ``m g``). The lower one takes ``F = m g q(dz)`` of the wake
-    (:meth:`DownwashModel.fraction` on the axis), a step when it comes under; the cascade
-    gives way by ``F / m * peak`` at most (:func:`force_step_peak`). The spacing is where
-    that equals ``share * settle_tol``::
 
-        q* = share settle_tol / (g peak),   q(dz) = 1 - exp(-R^2 / sigma^2) = q*
-        sigma* = R / sqrt(-ln(1 - q*)),     dz_safe = sigma* / S - z0
+def vertical_spacing(model: DownwashModel, *, peak: float, gravity: float, reach: float) -> float:
+    """The vertical distance [m] at which a vehicle can pass under another and stay clear of it.
 
-    (``R`` the span radius, ``sigma = S (dz + z0)``); 0 where even the coaxial wake at the
-    rotor plane (``dz -> 0``) is within the budget. The mass cancels: the wake's force and
-    the thrust that holds it both scale with the weight.
+    Two like vehicles one above the other, both at the tilt limit: their hulls reach
+    ``reach`` towards each other (two :func:`hull_reach`), and the upper one's wake (its
+    thrust holds its weight, ``m g``) pushes the lower one down by ``F / m * peak`` at
+    most, ``F = m g q(dz)`` (:meth:`DownwashModel.fraction` on the axis, taken as a step
+    when it comes under; :func:`force_step_peak`). The spacing is the distance that leaves
+    the hulls' reach between them however far the wake pushes, the fixed point of::
+
+        dz = reach + g peak q(dz)
+
+    (``q`` falls with ``dz``: one root, between ``reach`` and ``reach + g peak``). The wake
+    pushes the lower vehicle away from the upper one, so the push is counted against it
+    only through its tracking: once it has given way the filter holds it at ``dz`` again,
+    and a vehicle that is sent back up into the wake meets the same push. The mass
+    cancels: the wake's force and the thrust that holds it both scale with the weight.
 
     Off the axis the wake is narrow (``exp(-r^2 / sigma^2)``: 2 % of it beyond two widths,
     1.7 m at 2.5 m below an X2), so a spacing kept at every horizontal offset, as the
     filter's ellipsoid does within its distance D, covers the wake with room.
     """
-    if not (peak > 0 and gravity > 0 and settle_tol > 0 and 0 < share):
-        raise ValueError(f"need peak, gravity, settle_tol, share > 0; got {peak}, {gravity}, {settle_tol}, {share}")
-    q_star = share * settle_tol / (gravity * peak)
-    r = model.span_radius
-    if q_star >= float(-np.expm1(-(r / (model.spread * model.origin)) ** 2)):
-        return 0.0
-    sigma = r / math.sqrt(-math.log1p(-q_star))
-    return max(sigma / model.spread - model.origin, 0.0)
+    from scipy.optimize import brentq
+
+    if not (peak > 0 and gravity > 0 and reach > 0):
+        raise ValueError(f"need peak, gravity, reach > 0; got {peak}, {gravity}, {reach}")
+    push = gravity * peak
+
+    def gap(dz: float) -> float:
+        return dz - reach - push * float(model.fraction(dz, 0.0))
+
+    return float(brentq(gap, reach, reach + push, xtol=1e-12))
 
 
 def vertical_scale(distance: float, spacing: float) -> float:
@@ -268,12 +268,14 @@ def vertical_scale(distance: float, spacing: float) -> float:
     return SCALE_MAX if spacing * SCALE_MAX <= distance else distance / spacing
 
 
-def filter_spacing(model: DownwashModel, design, *, gravity: float, settle_tol: float, track_gain: float,
-                   share: float = SAG_SHARE) -> float:
+def filter_spacing(model: DownwashModel, design, *, gravity: float, track_gain: float, tilt: float,
+                   disc_radius: float, half_height: float) -> float:
     """:func:`vertical_spacing` for vehicles flown by the inner loop ``design`` (an
     :class:`~ptf_controllers.inner_design.InnerLoopDesign`: its vertical PI gains, setpoint
-    weight and rotor lag) under a tracking law of slope ``track_gain`` [1/s] [m]."""
+    weight and rotor lag) under a tracking law of slope ``track_gain`` [1/s], with flat hulls
+    of radius ``disc_radius`` and half-height ``half_height`` [m] tilted to ``tilt`` [rad] [m]."""
     peak = force_step_peak(float(design.vel_kp[2]), float(design.vel_ki[2]),
                            setpoint_weight=float(design.vel_setpoint_weight), track_gain=track_gain,
                            motor_tau=float(design.motor_tau))
-    return vertical_spacing(model, peak=peak, gravity=gravity, settle_tol=settle_tol, share=share)
+    reach = 2.0 * hull_reach(disc_radius, half_height, tilt)
+    return vertical_spacing(model, peak=peak, gravity=gravity, reach=reach)
