@@ -277,14 +277,19 @@ def test_vary_sensing_groups_fly_the_sensor_given(tmp_path):
             other = s.plan.scenario_data(k, g)
             assert other.pop("sensing") == {f: v for f, v in dataclasses.asdict(spec).items()
                                             if f in SENSING_SWEEP.split("[[vary.sensing]]")[1 + g.index]}
-            assert other == plain.plan.scenario_data(k, plain.plan.groups[0])
+            base = plain.plan.scenario_data(k, plain.plan.groups[0])
+            base.pop("sensing", None)  # the base's own sensor, if it has one
+            assert other == base
     # the labels and slugs name the cell: noise [mm], latency [ms], rate [Hz]
     assert groups[1].label(s.varied) == "base tp=7 ptf_vehicle sensing=rtk/40mm/100ms/10Hz"
     assert groups[2].label(s.varied) == "base tp=7 ptf_vehicle sensing=slow_mocap:mocap/1mm/10ms/50Hz"
     assert groups[1].slug(s.varied) == "01_base_tp7_ptf_vehicle_sensingrtk-40mm-100ms-10Hz"
     # a sweep that does not vary the sensor keeps the base's, and its groups' labels do not change
-    assert plain.plan.groups[0].sensing == "base" and plain.plan.groups[0].label(plain.varied) == "base tp=7 ptf_vehicle"
-    assert plain.plan.scenario(0, plain.plan.groups[0]).sensing == expected[0]
+    g0 = plain.plan.groups[0]
+    assert g0.sensing == "base" and g0.label(plain.varied) == "base tp=7 ptf_vehicle"
+    from ptf_mujoco.scenario import load_scenario
+
+    assert plain.plan.scenario(0, g0).sensing == load_scenario(SCENARIOS / "hexagon_case1.toml").sensing
 
 
 @pytest.fixture(scope="module")
@@ -314,27 +319,38 @@ def test_mujoco_sweep_same_rows_with_two_workers(hexagon, tmp_path):
     assert _groups(out) == _groups(hexagon)
 
 
+def _inline(table: dict) -> str:
+    """A flat TOML table of strings and numbers as an inline table."""
+    return "{ " + ", ".join(f"{k} = " + (f'"{v}"' if isinstance(v, str) else repr(v)) for k, v in table.items()) + " }"
+
+
 def test_sensing_sweep_runs(hexagon, tmp_path):
-    # tiny_hexagon's starts (the same seed and region) through two sensors: ideal and rtk
-    cells = SENSING_SWEEP.split("[[vary.sensing]]")
+    from ptf_mujoco.scenario import load_scenario
+
+    # tiny_hexagon's base, starts and seeds through two sensors: the base's own [sensing]
+    # table given again as a cell, and rtk at 4 cm and 100 ms
+    own = load_scenario(SCENARIOS / "hexagon_case1.toml").raw.get("sensing", {"preset": "ideal"})
+    text = SENSING_SWEEP.split("[[vary.sensing]]")[0] + (
+        f"[vary]\nsensing = [{_inline(own)}, {_inline({'preset': 'rtk', 'position_noise': 0.04, 'latency': 0.1})}]\n")
+    path = _sensing_sweep(tmp_path, text=text)
+    names = [g.sensing for g in sw.load_sweep(path).plan.groups]
     out = tmp_path / "sens"
-    path = _sensing_sweep(tmp_path, text="[[vary.sensing]]".join(cells[:3]))
     assert sw.run_sweep(path, out=out, workers=1, stream=io.StringIO()) == 0
     rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))
-    assert [(r["sample"], r["sensing"]) for r in rows] == [(k, c) for k in "01" for c in ("ideal/0mm/0ms/100Hz",
-                                                                                          "rtk/40mm/100ms/10Hz")]
-    rtk = [r for r in rows if r["sensing"].startswith("rtk")]
+    assert names[1] == "rtk/40mm/100ms/10Hz"
+    assert [(r["sample"], r["sensing"]) for r in rows] == [(k, c) for k in "01" for c in names]
+    rtk = [r for r in rows if r["sensing"] == names[1]]
     assert all((r["sensing_noise"], r["sensing_latency"], r["sensing_rate"]) == ("0.04", "0.1", "10.0") for r in rtk)
-    # ideal sensing flies as the base does, bit for bit (docs/sensing.md): its rows are
+    # the base's own sensor as a cell flies the base's runs, bit for bit: its rows are
     # tiny_hexagon's (the same base, starts and seeds) in every result column
     base = list(csv.DictReader(io.StringIO((hexagon / "runs.csv").read_text())))
     results = sw.COLUMNS[sw.COLUMNS.index("status"):sw.COLUMNS.index("wall_s")]
-    ideal = [r for r in rows if r["sensing"].startswith("ideal")]
-    assert [[r[c] for c in results] for r in ideal] == [[r[c] for c in results] for r in base]
+    same = [r for r in rows if r["sensing"] == names[0]]
+    assert [[r[c] for c in results] for r in same] == [[r[c] for c in results] for r in base]
     # the rtk sensor reaches the flight: 4 cm of noise and 100 ms late moves every run
-    assert all(a["min_separation"] != b["min_separation"] for a, b in zip(ideal, rtk))
+    assert all(a["min_separation"] != b["min_separation"] for a, b in zip(same, rtk))
     groups = json.loads((out / "sweep.json").read_text())["groups"]
-    assert [g["sensing_spec"]["cell"] for g in groups] == ["0mm/0ms/100Hz", "40mm/100ms/10Hz"]
+    assert groups[1]["sensing_spec"]["cell"] == "40mm/100ms/10Hz"
     assert groups[1]["sensing_spec"]["position_noise"] == 0.04 and groups[1]["sensing_spec"]["rate"] == 10.0
     assert groups[1]["worst"]["folder"] == "worst/01_base_tp7_ptf_vehicle_sensingrtk-40mm-100ms-10Hz"
     for g in groups:
