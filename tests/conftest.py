@@ -355,3 +355,14 @@ def _fly_once(file: str, duration: float | None, overrides: tuple, labels: tuple
             if isinstance(array, np.ndarray):
                 array.flags.writeable = False
     return SharedFlight(scenario, plant, runs)
+
+
+def ideal_sensing(scenario):
+    """``scenario`` with its followers measuring the true state ([sensing] preset "ideal"): for
+    tests of the plant, the run loop and the compiled paths as they fly without a sensor (the
+    hexagon scenarios fly motion capture, which tests/test_sensing*.py test)."""
+    import dataclasses
+
+    from ptf_mujoco.scenario.sensing import PRESETS
+
+    return dataclasses.replace(scenario, sensing=PRESETS["ideal"])

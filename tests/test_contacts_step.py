@@ -25,7 +25,7 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import SCENARIOS, ideal_sensing
 
 from ptf_mujoco.base.errors import CollisionError
 from ptf_mujoco.plant.mujoco_plant import MujocoPlant
@@ -97,7 +97,7 @@ class Replay:
 def _still(positions, *, outer_dt: float | None = None, altitude_min: float | None = None):
     """hexagon_case1 with the leader holding its start point, no force disturbance and the
     followers at ``positions``; optionally another law period or lowest altitude."""
-    base = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=4.0)
+    base = ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=4.0))
     zero = np.zeros(3)
     lv = dataclasses.replace(base.leader_velocity, offset=zero, cos=zero, sin=zero)
     mj = dataclasses.replace(base.mujoco, force_disturbance=dataclasses.replace(
@@ -214,7 +214,7 @@ def test_a_run_of_compiled_law_periods_reports_the_physics_step_of_the_contact(m
         return out
 
     monkeypatch.setattr(flight_kernel.Segments, "fly", fly)
-    sc = load_scenario(SCENARIOS / "hexagon_unfiltered.toml", duration=1.0)
+    sc = ideal_sensing(load_scenario(SCENARIOS / "hexagon_unfiltered.toml", duration=1.0))
     plant = make_plant(sc)
     plant.reset()  # the run's own reset gives this state again (and is left out of the replay)
     with Replay(plant) as replay:

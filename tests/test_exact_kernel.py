@@ -15,7 +15,7 @@ import os
 import mujoco
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import SCENARIOS, ideal_sensing
 
 from ptf_mujoco.flight.runner import make_plant, run_controller
 from ptf_mujoco.plant import plant_kernel as kern
@@ -25,7 +25,7 @@ pytestmark = pytest.mark.skipif(bool(os.environ.get("PTF_MUJOCO_NO_JIT")), reaso
 
 
 def _plant():
-    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=0.5)
+    sc = ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=0.5))
     plant = make_plant(sc)
     plant.reset()
     assert plant.period_kernel() is not None and plant.exact_args is not None
@@ -92,7 +92,7 @@ def test_hexagon_case1s_close_start_stays_in_compiled_code_and_is_measured_exact
 
     from ptf_mujoco.flight import flight_kernel
 
-    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0)
+    sc = ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0))
     real = flight_kernel.Segments.fly
     with mock.patch.object(flight_kernel.Segments, "fly", autospec=True, side_effect=real) as spy:
         run = run_controller(sc, sc.controllers[0], make_plant(sc))

@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import SCENARIOS, ideal_sensing
 
 from ptf_mujoco.flight.runner import make_plant, run_controller
 from ptf_mujoco.scenario import load_scenario
@@ -31,7 +31,7 @@ FIELDS = ("t", "leader_pos", "follower_pos", "u", "follower_vel", "leader_vel")
 def _both(name: str, duration: float, monkeypatch):
     from ptf_mujoco.flight import flight_kernel
 
-    sc = load_scenario(SCENARIOS / f"{name}.toml", duration=duration)
+    sc = ideal_sensing(load_scenario(SCENARIOS / f"{name}.toml", duration=duration))
     plant = make_plant(sc)
     if name == "hexagon_case1":  # the least block of the plan: its tables end within the run
         plant.REFERENCE_BLOCK = 1024
@@ -81,7 +81,7 @@ def test_the_cases_reach_every_exit(monkeypatch):
 
     monkeypatch.setattr(flight_kernel.Segments, "fly", fly)
     for name, duration in (("hexagon_case1", 4.5), ("hexagon_unfiltered", 1.0)):
-        sc = load_scenario(SCENARIOS / f"{name}.toml", duration=duration)
+        sc = ideal_sensing(load_scenario(SCENARIOS / f"{name}.toml", duration=duration))
         plant = make_plant(sc)
         plant.REFERENCE_BLOCK = 1024  # the least block: tables end at 2.048 s and 4.096 s
         run = run_controller(sc, sc.controllers[0], plant)

@@ -54,13 +54,15 @@ ATOL = 1e-9
 
 
 def golden_scenario(name: str):
-    """The scenario of golden case ``name`` (shortened, see :data:`CASES`), without downwash.
+    """The scenario of golden case ``name`` (shortened, see :data:`CASES`), without downwash, with ideal sensing.
 
     The file holds trajectories flown without rotor downwash (written before it was
     modelled, and before it was on by default). They stay flown without it, with the filter's
     vertical scale that goes with that (2): the file pins the plant, the inner loop and the
-    run loop, and the downwash has its own tests (tests/test_downwash.py). So the case is the
-    shipped scenario extended by ``downwash = false``.
+    run loop, and the downwash has its own tests (tests/test_downwash.py). Likewise they were
+    flown with the true positions, before the hexagon scenarios flew motion capture (whose
+    noise and estimators tests/test_sensing.py and test_sensing_flight.py test). So the case
+    is the shipped scenario extended by ``downwash = false`` and ``[sensing] preset = "ideal"``.
     """
     import tempfile
 
@@ -69,7 +71,7 @@ def golden_scenario(name: str):
     file, duration, extra = CASES[name]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / Path(file).name
-        path.write_text(f'extends = "{SCENARIOS / file}"\ndownwash = false\n')
+        path.write_text(f'extends = "{SCENARIOS / file}"\ndownwash = false\n[sensing]\npreset = "ideal"\n')
         scenario = load_scenario(path)
     changes: dict = {"duration": duration}
     if "rotor_loss_start" in extra:

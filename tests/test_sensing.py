@@ -183,7 +183,8 @@ def _with_sensing(scenario, spec):
 
 # ============================================================================ the [sensing] table
 def _load(tmp_path, text: str):
-    return load_scenario(write_toml(tmp_path, text, extends="hexagon_case1.toml"))
+    # line_example3: a MuJoCo scenario without a [sensing] table (the hexagon scenarios have one)
+    return load_scenario(write_toml(tmp_path, text, extends="line_example3.toml"))
 
 
 #: The presets' figures as their sources give them (ptf_mujoco/scenario/sensing.py and
@@ -209,10 +210,18 @@ def test_without_the_table_a_scenario_senses_ideally(tmp_path):
     assert _load(tmp_path, "[sensing]\n").sensing == PRESETS["ideal"]
 
 
-def test_no_shipped_scenario_uses_sensing():
-    # what a run flies is unchanged: every shipped scenario is ideal
+def test_the_hexagon_scenarios_fly_mocap_and_the_papers_stay_ideal():
+    # the hexagon scenarios (and what extends them) see through motion capture unless they name
+    # a sensor of their own; the paper-fidelity scenarios, kinematic, and line_example3 are ideal
+    own = {"hexagon_rtk": "rtk", "hexagon_uwb": "uwb", "hexagon_noise_latency": "mocap"}
     for path in shipped_files():
-        assert load_scenario(path).sensing == PRESETS["ideal"], path.name
+        sc = load_scenario(path)
+        if sc.name.startswith("paper_") or sc.plant == "kinematic" or sc.name == "line_example3":
+            assert sc.sensing == PRESETS["ideal"], path.name
+        elif sc.name in own:
+            assert sc.sensing.preset == own[sc.name], path.name
+        else:
+            assert sc.sensing == PRESETS["mocap"], path.name
 
 
 def test_fields_given_replace_the_presets(tmp_path):
@@ -231,8 +240,9 @@ def test_fields_given_replace_the_presets(tmp_path):
     ("rates = 10", "sensing.rates", r"unknown key; did you mean 'rate'\?"),
     ("position_noise = -0.01", "sensing.position_noise", r"-0.01 is out of range \(valid: a number >= 0\)"),
     ('position_noise = "1 cm"', "sensing.position_noise", r"must be a number"),
-    ("latency = -0.01", "sensing.latency", r"-0.01 is out of range \(valid: a number >= 0 and <= 20\)"),
-    ("latency = 25", "sensing.latency", r"25 is out of range \(valid: a number >= 0 and <= 20\)"),
+    # (a latency is at most the run: line_example3's 8 s)
+    ("latency = -0.01", "sensing.latency", r"-0.01 is out of range \(valid: a number >= 0 and <= 8\)"),
+    ("latency = 25", "sensing.latency", r"25 is out of range \(valid: a number >= 0 and <= 8\)"),
     ("rate = 0", "sensing.rate", r"0 is out of range \(valid: a number > 0\)"),
     ("rate = 200", "sensing.rate", r"200 Hz is faster than the law's 100 Hz \(valid: a number > 0 and <= 100"),
     ("loss = 1", "sensing.loss", r"1 would lose every sample \(valid: a number >= 0 and < 1\)"),

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, write_toml
+from conftest import SCENARIOS, ideal_sensing, write_toml
 
 from ptf_mujoco.base.errors import ScenarioError
 from ptf_mujoco.flight.runner import make_plant, run_controller
@@ -22,6 +22,8 @@ from ptf_mujoco.scenario import load_scenario
 
 
 def _with(tmp_path, table: str, duration: float = 8.0):
+    if "preset" not in table:  # fields on the ideal preset (hexagon_case1's own is mocap)
+        table = f'preset = "ideal"\n{table}'
     return load_scenario(write_toml(tmp_path, f"[sensing]\n{table}\n", extends="hexagon_case1.toml"),
                          duration=duration)
 
@@ -32,7 +34,7 @@ def _fly(sc):
 
 def test_an_ideal_sensor_flies_the_run_without_one_bit_for_bit(tmp_path):
     sc = _with(tmp_path, 'preset = "ideal"', duration=3.0)
-    plain = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=3.0)
+    plain = ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=3.0))
     a, b = _fly(sc), _fly(plain)
     assert sc.sensing.is_ideal(sc.mujoco.outer_dt)
     assert np.array_equal(a.result.follower_pos, b.result.follower_pos)
@@ -107,7 +109,7 @@ def test_motion_capture_flies_as_ideal_and_rtk_needs_the_accelerometer(tmp_path)
     # with the accelerometer at half or less of the rtk run without it, whose
     # constant-velocity estimate of the leader drives the stiff reference layer (README,
     # Sensing), which does not hold 0.10 m
-    ideal = _fly(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=8.0)).metrics.max_error_after_tp
+    ideal = _fly(ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=8.0))).metrics.max_error_after_tp
     mocap = _fly(_with(tmp_path, 'preset = "mocap"'))
     rtk = _fly(_with(tmp_path, 'preset = "rtk"')).metrics.max_error_after_tp
     rtk_cv = _fly(_unaided(tmp_path, "rtk")).metrics.max_error_after_tp
@@ -158,7 +160,7 @@ def test_the_verdict_says_no_tp_holds_where_the_sensor_alone_breaks_the_toleranc
         assert (v["sensing_floor"] > SENSING_SHARE * sc.settle_tol) is (not feasible)
         if not feasible:
             assert v["min_feasible_tp"] == float("inf")
-    ideal = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=8.0)
+    ideal = ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=8.0))
     assert "sensing_floor" not in feasibility_report(ideal, ideal.controllers[0],
                                                      VehicleEnvelope.of(make_plant(ideal)), 7.0)
 

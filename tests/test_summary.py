@@ -19,7 +19,7 @@ import typing
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import SCENARIOS, ideal_sensing
 
 from ptf_controllers.design import PTFDesign
 from ptf_mujoco.api import FlightResult, fly_spec, load_scenario
@@ -98,7 +98,7 @@ def _nested(entry: dict, path: tuple):
 def mujoco_run():
     # without the downwash: the entry pins the run loop and the plant as they were written
     # (the default's downwash and the spacing derived from it are tests/test_downwash.py's)
-    sc = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0)
+    sc = ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0))
     sc = dataclasses.replace(sc, mujoco=dataclasses.replace(sc.mujoco, downwash=False))
     plant = make_plant(sc)
     return sc, plant, run_controller(sc, sc.controllers[0], plant)
@@ -196,7 +196,7 @@ def test_the_fields_have_their_types(mujoco_run, kinematic_run):
 
 
 def test_a_failed_run_has_its_collision_and_its_types():
-    sc = load_scenario(SCENARIOS / "hexagon_unfiltered.toml", duration=1.0)
+    sc = ideal_sensing(load_scenario(SCENARIOS / "hexagon_unfiltered.toml", duration=1.0))
     sc = dataclasses.replace(sc, mujoco=dataclasses.replace(sc.mujoco, downwash=False))  # (as the entry was written)
     rec = run_controller(sc, sc.controllers[0]).summary_record
     _assert_typed(rec)

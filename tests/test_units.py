@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PAPER_B, PAPER_L, SCENARIOS
+from conftest import PAPER_B, PAPER_L, SCENARIOS, ideal_sensing
 from ptf_controllers.baselines import FixedTimeLaw, LinearConsensusLaw, TVPrescribedLaw
 from ptf_controllers.design import alpha_roots, design_ptf, gamma_max, gamma_of_alpha
 from ptf_controllers.graph import Topology
@@ -384,7 +384,7 @@ def test_on_a_one_follower_graph_eq19_rises_to_its_supremum_with_one_root_per_ga
 # ============================================================================ 6. realise: the direct realisation
 @pytest.fixture(scope="module")
 def hexagon():
-    return load_scenario(SCENARIOS / "hexagon_case1.toml")
+    return ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml"))  # (the [faults] model alone)
 
 
 def test_published_sgn_law_has_infinite_outer_gain_and_fails_the_separation_check():
