@@ -320,11 +320,10 @@ def _rate(sc) -> float:
 
 def _sensing_entries(vt: Table, file: str) -> list[tuple[str | None, dict]]:
     """``vary.sensing``: (label or None, the [sensing] table without its label) per entry."""
-    from ptf_mujoco.scenario.load import _SENSING_KEYS
-
     if not vt.has("sensing"):
         return []
-    keys = _SENSING_KEYS + ("label",)
+    # the keys of a scenario's [sensing] table are SensingSpec's fields, plus the entry's label
+    keys = tuple(f.name for f in dataclasses.fields(SensingSpec)) + ("label",)
     entries = vt.data["sensing"]
     if not isinstance(entries, list) or not entries:
         raise vt.err("sensing", f"must be a non-empty list of [sensing] tables, got {entries!r}",
