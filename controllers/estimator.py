@@ -47,6 +47,11 @@ loop over links every law period; and this package depends on numpy, scipy,
 python-control and daqp only. The closed-form 2 x 2 algebra above is short, so it is
 written out here.
 
+**Cubes as products.** tau^3 is written ``tau * tau * tau``, not ``tau ** 3``: numpy's power
+and the C library's ``pow`` round differently in the last bit, and the compiled twin of
+the fuse (:mod:`ptf_controllers.estimator_kernel`) gives the same numbers bit for bit
+only with the same operations.
+
 numpy only: no mujoco, rerun or ptf_mujoco.
 """
 
@@ -99,7 +104,7 @@ def predicted_covariance(P: np.ndarray, tau, q: float) -> np.ndarray:
     tau = np.asarray(tau, dtype=float)
     p00, p01, p11 = P[..., 0, 0], P[..., 0, 1], P[..., 1, 1]
     out = np.empty(np.broadcast_shapes(P.shape, tau.shape + (2, 2)))
-    out[..., 0, 0] = p00 + tau * (2.0 * p01 + tau * p11) + q * tau ** 3 / 3.0
+    out[..., 0, 0] = p00 + tau * (2.0 * p01 + tau * p11) + q * (tau * tau * tau) / 3.0
     out[..., 0, 1] = out[..., 1, 0] = p01 + tau * p11 + q * tau ** 2 / 2.0
     out[..., 1, 1] = p11 + q * tau
     return out
@@ -257,7 +262,7 @@ class LinkKalman:
         c = self._cov[rows]
         q, r = self.q, self.r
         # predict to the stamps (the module docstring's F and Q)
-        p00 = c[:, 0] + tau * (2.0 * c[:, 1] + tau * c[:, 2]) + q * tau ** 3 / 3.0
+        p00 = c[:, 0] + tau * (2.0 * c[:, 1] + tau * c[:, 2]) + q * (tau * tau * tau) / 3.0
         p01 = c[:, 1] + tau * c[:, 2] + 0.5 * q * tau * tau
         p11 = c[:, 2] + q * tau
         pos = x[:, 0] + tau[:, None] * x[:, 1]
@@ -293,7 +298,7 @@ class LinkKalman:
         x, c = self.state, self._cov
         position = x[:, 0] + tau[:, None] * x[:, 1]  # tau = 0: the fused position, to the bit
         q = self.q
-        cov = _as_matrix(c[:, 0] + tau * (2.0 * c[:, 1] + tau * c[:, 2]) + q * tau ** 3 / 3.0,
+        cov = _as_matrix(c[:, 0] + tau * (2.0 * c[:, 1] + tau * c[:, 2]) + q * (tau * tau * tau) / 3.0,
                          c[:, 1] + tau * c[:, 2] + 0.5 * q * tau * tau,
                          c[:, 2] + q * tau)
         return Estimate(position, x[:, 1].copy(), cov, age)

@@ -35,6 +35,7 @@ _configure_cache()  # the on-disk cache goes to a user folder (jit_cache), befor
 from numba import njit  # noqa: E402
 
 from ptf_controllers.command_kernel import reference_command_into  # noqa: E402
+from ptf_mujoco.flight.sensing_kernel import localise_into, no_localisation  # noqa: E402
 from ptf_mujoco.plant.plant_kernel import (  # noqa: E402
     PERIOD_BOUND,
     PERIOD_CLOSE,
@@ -65,7 +66,8 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
                 pairs, rsum, gap, close, sep_out, warn, fatal, limits, act_force,
                 exact, mj_exact, ncon, geom_start, geom_ab, contacts, geom_vehicle, hit,
                 ints, floats, state, sat_steps,
-                t_s, lead_s, lead_v, pos_s, vel_s, u_s, quat_s, thrust_s, sat_s, velcmd_s):  # pragma: no cover
+                t_s, lead_s, lead_v, pos_s, vel_s, u_s, quat_s, thrust_s, sat_s, velcmd_s,
+                sensed, loc):  # pragma: no cover
     """Law periods from ``ints[0]`` on, until one needs Python; returns (reason, period-end bits).
 
     Parameters
@@ -108,6 +110,10 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
     t_s ... velcmd_s
         The run's sample arrays (time, leader position and velocity, followers' positions,
         velocities and commands, attitudes, rotor thrusts, saturated, limited command).
+    sensed : bool
+        Whether the command sees the state through the sensor and its estimators:
+        :func:`~ptf_mujoco.flight.sensing_kernel.localise_into` with ``loc`` (its
+        arguments after k, dt, positions and velocities) before each period's command.
     """
     k, j, k_ref, k_physics, n_steps, room = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
     dt = floats[0]
@@ -116,6 +122,8 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
     pb = np.empty((n_f, 3))
     u = np.empty((n_f, 3))
     nxt = np.empty_like(state)
+    (lq, lr, noisy, lossy, fix_noise, keep, dv_noise, fix_at, taken_at, due, fix_z, track, dr, lx, lc, lstamp,
+     lints, lest) = loc
     reason = DONE
     code = 0
     while k <= n_steps:
@@ -123,11 +131,17 @@ def fly_periods(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, 
             reason = TABLE
             break
         t = k * dt
+        if sensed:  # what the law sees: the sensor's fixes through the estimators
+            localise_into(k, dt, state[0], state[1], lq, lr, noisy, lossy, fix_noise, keep, dv_noise, fix_at,
+                          taken_at, due, fix_z, track, dr, lx, lc, lstamp, lints, lest)
+            seen = lest
+        else:
+            seen = state
         for i in range(n_f):
             for a in range(3):
-                pb[i, a] = state[0, i + 1, a] - offsets[i, a]
+                pb[i, a] = seen[0, i + 1, a] - offsets[i, a]
         reference_command_into(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, est, r, pb,
-                               state[0, 0], state[1, 0], offsets, t, dt, use_filter, cfg, u)
+                               seen[0, 0], seen[1, 0], offsets, t, dt, use_filter, cfg, u)
         # the sample of the period's start
         t_s[j] = t
         for a in range(3):
@@ -211,8 +225,12 @@ class Segments:
     one needs Python and brings the plant's Python-side state up to date.
     """
 
-    def __init__(self, flown, plant, n_steps: int, samples: dict):
+    def __init__(self, flown, plant, n_steps: int, samples: dict, localisation=None):
         self.flown, self.plant, self.samples = flown, plant, samples
+        #: The sensor and its estimators (:class:`~ptf_mujoco.flight.sensing_kernel.CompiledLocalisation`),
+        #: None for ideal sensing; the run loop's own periods call it too.
+        self.localisation = localisation
+        self._loc = no_localisation() if localisation is None else localisation.args()
         self.n_steps = n_steps
         self.ints = np.zeros(6, dtype=np.int64)
         self.floats = np.zeros(7)
@@ -242,7 +260,7 @@ class Segments:
             fl._est, tr.r, fl._offsets_c, cfg is not None, fl._cfg, *p.segment_args(ks, sat),
             ints, floats, state, p.saturated_steps,
             s["t"], s["lead"], s["lead_v"], s["pos"], s["vel"], s["u"], s["quat"], s["rotor_thrust"],
-            s["saturated"], s["vel_cmd"])
+            s["saturated"], s["vel_cmd"], self.localisation is not None, self._loc)
         flown = (int(ints[3]) - physics0) // (p.n_inner * p.n_physics)
         p.segment_done(ks, int(ints[2]), int(ints[3]), flown, state, floats, sat)
         return int(reason), int(code), int(ints[0]), int(ints[1]), flown
@@ -256,15 +274,25 @@ def segments_for(scenario, flown, plant, *, stride: int, leader_acc: bool, n_ste
     The compiled segments cover a plant that has compiled law periods (the run loop
     asks ``plant.compiled_periods`` first: the MuJoCo plant) on its compiled law period
     (no wind), the compiled command of the two-layer realisation, no faults, no leader
-    acceleration feed-forward, ideal sensing and a sample every law period.
+    acceleration feed-forward, a sample every law period, and ideal sensing or a sensor
+    with inertial aiding (``imu_noise``: :mod:`ptf_mujoco.flight.sensing_kernel`; the
+    constant-velocity estimators without it run in Python).
     """
     if flown.kernel is None or leader_acc or stride != 1 or scenario.faults.any:
         return None
-    if not scenario.sensing.is_ideal(plant.dt):  # the sensor and its estimators run in Python
-        return None
+    localisation = None
+    if not scenario.sensing.is_ideal(plant.dt):
+        from .sensing import law_period
+        from .sensing_kernel import compiled_localisation
+
+        if law_period(scenario) != plant.dt:
+            return None
+        localisation = compiled_localisation(scenario, n_steps + 1)
+        if localisation is None:  # the constant-velocity estimators run in Python
+            return None
     if plant.wind is not None or not getattr(plant, "fused_period", False) or plant.period_kernel() is None:
         return None
     m = plant.index.n_vehicles
     if not np.array_equal(plant.index.actuator_id.ravel(), np.arange(4 * m)):
         return None
-    return Segments(flown, plant, n_steps, samples())
+    return Segments(flown, plant, n_steps, samples(), localisation)

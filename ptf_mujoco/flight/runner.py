@@ -331,13 +331,17 @@ def run_controller(scenario: Scenario, spec: ControllerSpec, plant: Plant | None
         segments = segments_for(scenario, flown, plant, stride=stride, leader_acc=leader_acc, n_steps=n_steps,
                                 samples=lambda: _segment_samples(extras, n_samples, plant, t_s, lead_s, lead_v,
                                                                  pos_s, vel_s, u_s))
+        if segments is not None and segments.localisation is not None:
+            measure.sensed = segments.localisation  # one state for the compiled periods and Python's
     k = 0
     while k <= n_steps:
         if segments is not None:
             from .flight_kernel import BOOK, DONE, NOT_FINITE
 
             if k == 0:
-                flown.reset(plant.follower_positions - offsets)
+                pm = (measure(0.0, plant.follower_positions, plant.leader_position, plant.follower_velocity,
+                              plant.leader_velocity)[0] if measured else plant.follower_positions)
+                flown.reset(pm - offsets)  # period 0 localised once: the compiled periods keep its estimates
             j0 = j
             reason, code, k, j, flown_periods = segments.fly(k, j)
             for i in range(flown_periods):  # the run loop's own sum, in its order

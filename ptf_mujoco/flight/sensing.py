@@ -31,6 +31,7 @@ is what a run flies (each vehicle's own fix, broadcast, with inertial aiding).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections import deque
 from typing import NamedTuple
@@ -78,6 +79,106 @@ def sensing_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SENSING_STREAM,)))
 
 
+def imu_rng(seed: int) -> np.random.Generator:
+    """The Generator of the accelerometers' noise for a scenario seed (the stream :data:`IMU_STREAM`)."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(IMU_STREAM,)))
+
+
+class FixDraws:
+    """The random numbers of a channel's fixes, drawn ahead into tables: fix i's noise
+    ``noise[i]`` (L, dim) [m] and which of its links are kept, ``keep[i]`` (L,) bool.
+
+    They are drawn from ``rng`` in the order the channel would draw them fix by fix (the
+    noise of fix i, then its losses, then fix i + 1's): without loss a table of n fixes is
+    one ``rng.normal(0, sigma, (n, L, dim))``, the same numbers as n draws of (L, dim);
+    with loss, fix by fix. :meth:`upto` draws more on demand, on from where it stopped,
+    so a longer run gets the same first fixes.
+    """
+
+    def __init__(self, spec: SensingSpec, n_links: int, rng: np.random.Generator, *, dim: int = 3, n_fixes: int = 0):
+        self.sigma, self.loss = float(spec.position_noise), float(spec.loss)
+        self.shape = (int(n_links), int(dim))
+        self.rng = rng
+        self.noise = np.zeros((0, *self.shape))
+        self.keep = np.ones((0, self.shape[0]), dtype=bool)
+        self.upto(n_fixes)
+
+    def upto(self, n: int) -> "FixDraws":
+        """Tables of at least n fixes (grown by at least doubling)."""
+        have = len(self.noise)
+        if n <= have:
+            return self
+        more = max(n - have, have, 16)
+        noise = np.zeros((more, *self.shape))
+        keep = np.ones((more, self.shape[0]), dtype=bool)
+        if self.loss > 0.0:
+            for i in range(more):  # the channel's order: a fix's noise, then its losses
+                if self.sigma > 0.0:
+                    noise[i] = self.rng.normal(0.0, self.sigma, self.shape)
+                keep[i] = self.rng.random(self.shape[0]) >= self.loss
+        elif self.sigma > 0.0:
+            noise = self.rng.normal(0.0, self.sigma, (more, *self.shape))
+        self.noise = np.concatenate([self.noise, noise])
+        self.keep = np.concatenate([self.keep, keep])
+        return self
+
+
+class ImuDraws:
+    """The accelerometers' noise, drawn ahead: ``dv[c]`` (M, dim) is the error of the
+    velocity increments [m/s] over the law period that ends at the (c + 1)-th call after
+    the start, white with sigma ``dv_sigma`` per axis; one ``rng.normal`` of (n, M, dim),
+    the same numbers as n draws of (M, dim); :meth:`upto` draws more on demand."""
+
+    def __init__(self, dv_sigma: float, n_vehicles: int, rng: np.random.Generator, *, dim: int = 3, n_rows: int = 0):
+        self.sigma, self.shape, self.rng = float(dv_sigma), (int(n_vehicles), int(dim)), rng
+        self.dv = np.zeros((0, *self.shape))
+        self.upto(n_rows)
+
+    def upto(self, n: int) -> "ImuDraws":
+        have = len(self.dv)
+        if n > have:
+            more = max(n - have, have, 16)
+            self.dv = np.concatenate([self.dv, self.rng.normal(0.0, self.sigma, (more, *self.shape))])
+        return self
+
+
+def fix_schedule(spec: SensingSpec, law_dt: float, n_periods: int, *, t0: float = 0.0):
+    """When a channel takes and delivers its fixes over law periods 0 .. n_periods - 1.
+
+    The channel's own rule (:class:`SensorChannel`), its float comparisons included: a fix
+    is taken at the first law period at or after each multiple of the sample period, and
+    delivered at the first one at or after its time plus the latency (fixes are delivered
+    in the order taken: one latency).
+
+    Returns
+    -------
+    taken_at : (F,) int array
+        The law period at which each fix is taken (its stamp is that period's time).
+    delivered : (n_periods,) int array
+        How many fixes have been delivered by the end of each period.
+    """
+    period = spec.sample_period(float(law_dt))
+    tol = 1e-9 * float(law_dt)
+    taken, due, pending = [], np.zeros(n_periods, dtype=np.int64), deque()
+    nxt, done = 0, 0
+    for k in range(n_periods):
+        t = k * law_dt
+        if t + tol >= t0 + nxt * period:
+            taken.append(k)
+            pending.append(t + spec.latency)
+            nxt = math.floor((t + tol - t0) / period) + 1
+        while pending and pending[0] <= t + tol:
+            pending.popleft()
+            done += 1
+        due[k] = done
+    return np.array(taken, dtype=np.int64), due
+
+
+def n_fixes(spec: SensingSpec, law_dt: float, n_periods: int) -> int:
+    """The fixes a channel takes over n_periods law periods, at most (its rate's count plus one)."""
+    return int(math.floor(n_periods * law_dt / spec.sample_period(law_dt))) + 2
+
+
 def check_links(links, n_vehicles: int | None = None) -> np.ndarray:
     """The link list as an (L, 2) int array of (receiver, sender), checked.
 
@@ -112,9 +213,12 @@ class SensorChannel:
     law_dt : float
         The law's period [s]; ``spec.rate`` must be at most 1 / law_dt.
     rng : numpy.random.Generator
-        Source of the noise and the losses (:func:`sensing_rng`).
+        Source of the noise and the losses (:func:`sensing_rng`), drawn ahead into
+        :class:`FixDraws` tables (the same numbers in the same order as drawn fix by fix).
     t0 : float, optional
         Time of the first sample [s].
+    n_fixes : int, optional
+        Fixes to draw ahead (more are drawn when a run goes on longer).
 
     Examples
     --------
@@ -124,7 +228,8 @@ class SensorChannel:
     [0, 0, 0, 0, 0, 1, 0]
     """
 
-    def __init__(self, spec: SensingSpec, links, law_dt: float, rng: np.random.Generator, *, t0: float = 0.0):
+    def __init__(self, spec: SensingSpec, links, law_dt: float, rng: np.random.Generator, *, t0: float = 0.0,
+                 n_fixes: int = 0):
         self.spec = spec
         self.links = check_links(links)
         self.receivers, self.senders = self.links[:, 0], self.links[:, 1]
@@ -133,6 +238,9 @@ class SensorChannel:
         if self.period < self.law_dt * (1.0 - 1e-9):
             raise ValueError(f"rate {spec.rate:g} Hz is above the law's {1.0 / self.law_dt:g} Hz")
         self.rng = rng
+        self.draws: FixDraws | None = None  # drawn at the first sample, in the positions' dimension
+        self._n_fixes = int(n_fixes)
+        self._fix = 0  # fixes taken so far (the row of the tables of the next)
         self.t0 = float(t0)
         self._tol = 1e-9 * self.law_dt  # time comparisons [s]
         self._next = 0  # index k of the next sample, taken at t0 + k * period
@@ -163,12 +271,17 @@ class SensorChannel:
 
     def _sample(self, t: float, positions: np.ndarray) -> None:
         spec = self.spec
-        z = np.array(positions, dtype=float)[self.senders]  # (L, 3), a copy
+        z = np.array(positions, dtype=float)[self.senders]  # (L, dim), a copy
+        i = self._fix
+        self._fix += 1
+        if self.draws is None:
+            self.draws = FixDraws(spec, self.n_links, self.rng, dim=z.shape[1], n_fixes=max(self._n_fixes, i + 1))
+        draws = self.draws.upto(i + 1)
         if spec.position_noise > 0.0:
-            z += self.rng.normal(0.0, spec.position_noise, z.shape)
+            z += draws.noise[i]
         link = self._all
         if spec.loss > 0.0:
-            link = np.flatnonzero(self.rng.random(self.n_links) >= spec.loss)
+            link = np.flatnonzero(draws.keep[i])
             z = z[link]
         self._pending.append((t + spec.latency, float(t), link, z))
 
@@ -179,8 +292,9 @@ class SensorChannel:
         (``links`` None: ``scenario.topology.edges()``) and its seed (``rng`` None)."""
         links = scenario.topology.edges() if links is None else links
         check_links(links, scenario.n_followers + 1)
-        return cls(scenario.sensing, links, law_period(scenario),
-                   sensing_rng(scenario.seed) if rng is None else rng, t0=t0)
+        dt = law_period(scenario)
+        return cls(scenario.sensing, links, dt, sensing_rng(scenario.seed) if rng is None else rng, t0=t0,
+                   n_fixes=n_fixes(scenario.sensing, dt, int(round(scenario.duration / dt)) + 1))
 
 
 def accel_envelope(scenario: Scenario) -> float:
@@ -288,7 +402,11 @@ class Localisation:
             self.filter = LinkKalman(n, measurement_sigma=spec.position_noise, accel_psd=imu_psd(spec),
                                      velocity_sigma=0.0, dim=scenario.dimension)
             self._dv_sigma = math.sqrt(imu_psd(spec) * self.dt)  # of a velocity increment [m/s]
-            self.imu_rng = np.random.default_rng(np.random.SeedSequence(scenario.seed, spawn_key=(IMU_STREAM,)))
+            self.imu_rng = imu_rng(scenario.seed)
+            # every period's accelerometer noise of the run, drawn ahead (more if it goes on)
+            self.imu = ImuDraws(self._dv_sigma, n, self.imu_rng, dim=scenario.dimension,
+                                n_rows=int(round(scenario.duration / self.dt)))
+            self._calls = 0  # calls after the first (the row of the next increment's noise)
             self._track: dict[int, np.ndarray] = {}  # law period k -> d(k dt), (N + 1, dim)
             self._keep = int(math.ceil((spec.latency + self.channel.period) / self.dt)) + 2
         else:
@@ -305,7 +423,8 @@ class Localisation:
         if not self._started:
             self._start(t, positions, velocities)
         elif self.aided:
-            dv = velocities - self._v_true + self.imu_rng.normal(0.0, self._dv_sigma, velocities.shape)
+            dv = velocities - self._v_true + self.imu.upto(self._calls + 1).dv[self._calls]
+            self._calls += 1
             self._v_true = np.array(velocities, dtype=float)
             vd = self._vd + dv
             self._d = self._d + 0.5 * self.dt * (self._vd + vd)  # the track, by the trapezoid rule
@@ -349,12 +468,26 @@ def estimate_sigma(scenario: Scenario, *, loss_quantile: float = 1e-3) -> float:
     dt = law_period(scenario)
     if spec.is_ideal(dt):
         return 0.0
+    if spec.imu_noise is not None:  # the drift filter: the sensor and the law's period alone
+        return _estimate_sigma(spec, dt, None, None, 1, float(loss_quantile))
+    v_sigma = scenario.mujoco.speed_max if scenario.mujoco is not None else scenario.u0_max
+    return _estimate_sigma(spec, dt, accel_envelope(scenario), float(v_sigma), int(scenario.dimension),
+                           float(loss_quantile))
+
+
+@functools.lru_cache(maxsize=256)
+def _estimate_sigma(spec: SensingSpec, dt: float, accel_max: float | None, velocity_sigma: float | None,
+                    dim: int, loss_quantile: float) -> float:
+    """:func:`estimate_sigma` for what it depends on (hashable, cached: the verdict of every
+    run of a sweep asks it for the same few sensors)."""
     if spec.imu_noise is not None:
         kf = LinkKalman(1, measurement_sigma=spec.position_noise, accel_psd=imu_psd(spec),
                         velocity_sigma=0.0, dim=1)
         kf.start(0.0, [[0.0]], [[0.0]], position_sigma=0.0, velocity_sigma=0.0)
     else:
-        kf = estimator_for(scenario, 1)
+        kf = LinkKalman(1, measurement_sigma=spec.position_noise,
+                        accel_psd=acceleration_psd(accel_max, spec.sample_period(dt)),
+                        velocity_sigma=velocity_sigma, dim=dim)
         kf.start(0.0, np.zeros((1, kf.dim)))
     period = spec.sample_period(dt)
     lost = 0
