@@ -202,3 +202,16 @@ def test_the_fix_schedule_is_the_channels(spec):
         assert due[k] == got, k
     assert np.array_equal(np.rint(np.array(stamps) / dt).astype(int), taken[:len(stamps)])
     assert np.all(np.diff(taken) >= 1)
+
+
+def test_the_estimate_floor_is_computed_once_per_sensor_and_law_period():
+    # the cached floor is the recursion's own value (run again uncached) and a second
+    # scenario with the same sensor and law period (another seed, another duration) hits it
+    from ptf_mujoco.flight.sensing import _estimate_sigma, estimate_sigma, law_period
+
+    sc = _scenario(PRESETS["rtk"], duration=2.0)
+    first = estimate_sigma(sc)
+    hits = _estimate_sigma.cache_info().hits
+    again = estimate_sigma(dataclasses.replace(sc, seed=sc.seed + 5, duration=9.0))
+    assert again == first and _estimate_sigma.cache_info().hits == hits + 1
+    assert _estimate_sigma.__wrapped__(sc.sensing, law_period(sc), None, None, 1, 1e-3) == first

@@ -7,7 +7,11 @@ sampling. :func:`fly_periods` does those same steps, for one period after anothe
 one call, as long as nothing needs Python:
 
 1. the command of the two-layer realisation (``command_kernel.reference_command_into``)
-   from the plant's positions and velocities (p_bar = p - h, the leader's p0 and v0);
+   from the plant's positions and velocities (p_bar = p - h, the leader's p0 and v0), or,
+   under a ``[sensing]`` sensor with inertial aiding, from their estimates
+   (:func:`~ptf_mujoco.flight.sensing_kernel.localise_into`, the compiled twin of
+   :class:`~ptf_mujoco.flight.sensing.Localisation`, on the state the run loop's own
+   periods use too);
 2. the sample of the period's start (time, leader and followers, the command, the
    attitudes and rotor thrusts) into the run's arrays;
 3. the plant's period (``plant_kernel.plant_steps`` then ``plant_kernel.period_end``)

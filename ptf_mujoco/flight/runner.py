@@ -40,7 +40,10 @@ class _Measurement:
     ideal), then the ``[faults]`` model: positions with optional noise, everything with latency.
 
     The faults' latency delays the positions and the velocities a feed-forward option uses
-    alike; their noise (``position_noise``) is on positions only.
+    alike; their noise (``position_noise``) is on positions only. Where the run's periods
+    fly compiled (:func:`~ptf_mujoco.flight.flight_kernel.segments_for`), ``sensed`` is the
+    compiled localisation of the run (:class:`~ptf_mujoco.flight.sensing_kernel.CompiledLocalisation`),
+    whose state the compiled periods share, reading the same pre-drawn random numbers.
     """
 
     def __init__(self, scenario: Scenario, dt: float):

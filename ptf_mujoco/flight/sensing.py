@@ -21,7 +21,9 @@ i >= 1 follower i: :meth:`ptf_controllers.graph.Topology.edges` gives the graph'
 call per law period with the (N + 1, 3) true positions; no loop over vehicles or links.
 The randomness comes from a numpy Generator seeded from the scenario's seed
 (:func:`sensing_rng`), on a stream of its own, apart from the one the ``[faults]`` noise
-draws from.
+draws from. It is drawn ahead, per run, into tables (:class:`FixDraws`, :class:`ImuDraws`),
+in the order it would be drawn fix by fix, so that the compiled twin of
+:class:`Localisation` (:mod:`ptf_mujoco.flight.sensing_kernel`) reads the same numbers.
 
 :func:`estimator_for` builds the per-link estimator (:class:`ptf_controllers.estimator.LinkKalman`)
 that turns these samples into estimates of the present positions; :class:`Localisation`
