@@ -362,7 +362,8 @@ def _announce(spec, verdict: dict, *, settle_tol: float) -> None:
 
         floor = verdict.get("sensing_floor")
         if not verdict.get("collision_avoidance", True):
-            least = "none without collision avoidance (safety = 'none': nothing keeps the vehicles apart)"
+            why = verdict.get("collision_avoidance_problem", "safety = 'none': nothing keeps the vehicles apart")
+            least = f"none without collision avoidance ({why})"
         elif floor is not None and floor > SENSING_SHARE * settle_tol:
             least = (f"none with this sensor: estimation alone leaves {fmt(floor, '.3f')} m of formation error, "
                      f"more than the {fmt(SENSING_SHARE * settle_tol, '.3f')} m of the tolerance it may take")

@@ -255,3 +255,36 @@ def _fly(sc, contacts: bool):
         _without_vehicle_contacts(plant)
     run = run_controller(sc, sc.controllers[0], plant)
     return run, plant.separation_report()
+
+
+def test_the_verdict_vouches_only_for_the_filter_settings_it_was_validated_with(tmp_path):
+    # The preview has no contacts, so the verdict's "feasible" rests on the filter keeping the
+    # vehicles apart, which the envelope sweep checked at the inner loop's rules only: a barrier
+    # rate above recommended_kappa (0.4 omega_v; twice it collided in 6-7 of 100 envelope starts),
+    # a distance below recommended_distance, or a vertical scale above the scenario's default
+    # gets no vouching, with the reason; the defaults (and a gentler rate) keep it.
+    from conftest import write_toml
+
+    from ptf_controllers.safety import recommended_kappa
+    from ptf_mujoco.flight.feasibility import VehicleEnvelope, feasibility_report
+    from ptf_mujoco.flight.runner import make_plant
+
+    base = load_scenario(SCENARIOS / "hexagon_case1.toml", duration=1.0)
+    env = VehicleEnvelope.of(make_plant(base))
+    k_rec = recommended_kappa(env.inner_bandwidth)
+
+    def verdict(extra: str):
+        text = ("[[controllers]]\nkind = 'ptf'\nlabel = 'x'\ntp = 7.0\nalpha = 1.5\nsign = 'tanh'\n"
+                "realisation = 'reference'\nseparation = 2.0\n" + extra)
+        sc = load_scenario(write_toml(tmp_path, text, extends="hexagon_case1.toml"), duration=1.0)
+        return feasibility_report(sc, sc.controllers[0], env, 7.0)
+
+    ok = verdict("")
+    assert ok["collision_avoidance"] and "collision_avoidance_problem" not in ok
+    assert verdict(f"safety_kappa = {0.5 * k_rec}\n")["collision_avoidance"]
+    for extra, word in ((f"safety_kappa = {2.0 * k_rec}\n", "safety_kappa"),
+                        ("safety_distance = 0.8\n", "safety_distance"),
+                        ("safety_vertical_scale = 5.0\n", "safety_vertical_scale")):
+        v = verdict(extra)
+        assert v["collision_avoidance"] is False and v["feasible"] is False, extra
+        assert v["collision_avoidance_problem"].startswith(word) and v["min_feasible_tp"] == float("inf")

@@ -17,6 +17,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ptf_mujoco.scenario.controllers import VERTICAL_SCALE_DEFAULT
+
 from .sensing import formation_error_floor
 
 
@@ -291,6 +293,43 @@ def _downwash_spacing(scenario, spec, envelope: VehicleEnvelope):
     return VerticalSpacing(dz, scale_max=SCALE_MAX, source="downwash")
 
 
+#: What the verdict says of a run without the filter.
+NO_FILTER = "safety = 'none': nothing keeps the vehicles apart"
+
+
+def filter_problem(scenario, spec, envelope: VehicleEnvelope) -> str | None:
+    """Why the collision filter of ``spec`` cannot vouch for a flight without contacts (None: it can).
+
+    The verdict's preview has no contacts, so only the filter keeps the vehicles apart, and
+    the envelope sweep validated it at the inner loop's rules: at most the barrier rate the
+    velocity lag tolerates (``ptf_controllers.safety.recommended_kappa``; twice that rate
+    collided in 6-7 of 100 envelope starts), at least the recommended distance, and a
+    vertical scale no larger than the scenario's own default (derived from the downwash, or
+    2 without it). A scenario's values beyond those fly, but the verdict does not vouch for them.
+    """
+    if spec.safety != "cbf":
+        return NO_FILTER
+    flown = flown_for(scenario, spec, envelope)
+    filt, info = flown.safety, flown.flown["safety"]
+    rec = getattr(filt, "recommended", None)
+    if rec is None:
+        return None
+    if info["kappa"] > rec["kappa"] * (1.0 + 1e-12):
+        return (f"safety_kappa = {info['kappa']:.4g} 1/s is above the {rec['kappa']:.4g} 1/s that the inner loop's "
+                "lag tolerates: the filter may brake too late to keep the vehicles apart")
+    if info["distance"] < rec["distance"] * (1.0 - 1e-12):
+        return (f"safety_distance = {info['distance']:.4g} m is below the {rec['distance']:.4g} m that the hulls and "
+                "the inner loop's lag need")
+    if info.get("vertical_scale_from") == "scenario":
+        spacing = _downwash_spacing(scenario, spec, envelope)
+        default = spacing.scale(info["distance"]) if spacing is not None else VERTICAL_SCALE_DEFAULT
+        if info["vertical_scale"] > default * (1.0 + 1e-12):
+            return (f"safety_vertical_scale = {info['vertical_scale']:.4g} lets vehicles pass closer vertically "
+                    f"({info['distance'] / info['vertical_scale']:.3g} m) than the {info['distance'] / default:.3g} m "
+                    "of the scenario's default")
+    return None
+
+
 class Preview:
     """The preview of one spec from one start, for any T_p: the settling time of each bracket.
 
@@ -420,8 +459,10 @@ def feasibility_report(scenario, spec, envelope: VehicleEnvelope, tp: float | No
     )
     # The preview has no contacts: only the safety filter keeps the flown vehicles apart.
     # Without it two thirds of the envelope's starts end in a collision that the preview
-    # cannot foresee, so the verdict does not vouch for such a run at any T_p.
-    guarded = spec.safety == "cbf"
+    # cannot foresee, so the verdict does not vouch for such a run at any T_p; nor with a
+    # filter set outside what the envelope sweep validated (filter_problem).
+    problem = filter_problem(scenario, spec, envelope)
+    guarded = problem is None
     brackets = preview.settling(tp)
     periods = preview.periods
     predicted, worst = brackets[0], max(brackets)
@@ -439,6 +480,8 @@ def feasibility_report(scenario, spec, envelope: VehicleEnvelope, tp: float | No
     d["margin"] = FEASIBILITY_MARGIN
     d["min_feasible_tp"] = None if min_tp is None else float(min_tp)
     d["collision_avoidance"] = guarded
+    if spec.safety == "cbf" and problem is not None:  # (the entry is there only where the filter is off its rules)
+        d["collision_avoidance_problem"] = problem
     # the sensor's floor: what estimation alone leaves of the formation error must leave
     # room within the tolerance for the flight (SENSING_SHARE of it), or no T_p holds
     floor = formation_error_floor(scenario)

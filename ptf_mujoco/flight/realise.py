@@ -364,8 +364,12 @@ def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: fl
     if scenario.mujoco is not None:
         kw = dict(speed_max=scenario.mujoco.speed_max, vspeed_max=scenario.mujoco.vspeed_max)
     filt = SafetyFilter(dist, kappa=kappa, vertical_scale=spec.safety_vertical_scale, **kw)
-    return filt, {"mode": "cbf", "distance": float(dist), "kappa": float(kappa),
-                  "vertical_scale": filt.vertical_scale, "sensing_range": filt.sensing_range}
+    info = {"mode": "cbf", "distance": float(dist), "kappa": float(kappa),
+            "vertical_scale": filt.vertical_scale, "sensing_range": filt.sensing_range}
+    # what the inner loop's rules give, against which the verdict checks a scenario's own values
+    filt.recommended = {"distance": float(recommended_distance(bw, leader_speed=leader_speed)),
+                        "kappa": float(recommended_kappa(bw))}
+    return filt, info
 
 
 def _law_and_realisation(spec: ControllerSpec, scenario: Scenario, *, dt: float,
