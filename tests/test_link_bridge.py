@@ -109,12 +109,51 @@ def test_the_tree_breaking_drop_stays_within_the_leaders_prediction_error():
     # 14-16 s (its position integrated from the scenario's velocity law); the cut-off followers'
     # references follow follower 3's prediction, which follows that of the leader, so their error
     # during the drop stays below it plus the tolerance they hold without a drop (settle_tol).
+    sc = f.scenario
     t = np.linspace(14.0, 16.0, 2001)
-
-    def p(t):
-        return np.stack([0.8 * t + np.sin(0.8 * t) / 0.8, np.sin(2 * t) / 2, -0.6 * np.cos(0.5 * t)], -1)
-
-    v14 = np.array([0.8 + np.cos(11.2), np.cos(28.0), 0.3 * np.sin(7.0)])
-    bound = np.linalg.norm(p(t) - p(14.0) - (t - 14.0)[:, None] * v14, axis=1).max()
+    p, v14 = sc.leader_velocity.integral(t), sc.leader_velocity(np.array([14.0]))[0]
+    bound = np.linalg.norm(p - p[0] - (t - 14.0)[:, None] * v14, axis=1).max()
+    # (by hand from dp0/dt = [0.8 + cos 0.8 t, cos 2 t, 0.3 sin 0.5 t]: 2.35 m)
     assert 2.3 < bound < 2.4
     assert max(d.worst_during[3:]) <= bound + f.scenario.settle_tol
+
+
+def _drops(text: str, tmp_path, name: str):
+    return load_scenario(write_toml(tmp_path, STEADY.replace(
+        "[[faults.link_drop]]\nreceiver = 4\nsender = 3\nstart = 9.0\nend = 11.0\n", text), name,
+        extends="hexagon_case1.toml"))
+
+
+def test_overlapping_drops_of_one_link_are_one_lost_link(tmp_path):
+    # Two drops of the same link that overlap take it out once: the run is the one of a single
+    # drop over their union, bit for bit (not a link heard twice over its stand-ins).
+    one = _drops("[[faults.link_drop]]\nreceiver = 4\nsender = 3\nstart = 9.0\nend = 11.0\n", tmp_path, "a.toml")
+    two = _drops("[[faults.link_drop]]\nreceiver = 4\nsender = 3\nstart = 9.0\nend = 10.0\n"
+                 "[[faults.link_drop]]\nreceiver = 4\nsender = 3\nstart = 9.5\nend = 11.0\n", tmp_path, "b.toml")
+    a = runner.run_controller(one, one.controllers[0], min_feasible_tp=False)
+    b = runner.run_controller(two, two.controllers[0], min_feasible_tp=False)
+    np.testing.assert_array_equal(a.result.follower_pos, b.result.follower_pos)
+
+
+def test_each_lost_link_is_predicted_from_what_was_heard_when_it_was_lost(tmp_path):
+    # Follower 1 hears the leader and followers 2 and 6. It loses 2 at 1 s and 6 at 1.5 s (it
+    # still hears the leader: both dropped), then the leader at 2 s (it hears no one: all three
+    # bridged). Each prediction starts from the broadcast of the period its own link was lost,
+    # not of 2 s. Broadcasts here carry their time as the state, at rate 0.
+    sc = _drops("[[faults.link_drop]]\nreceiver = 1\nsender = 2\nstart = 1.0\nend = 3.0\n"
+                "[[faults.link_drop]]\nreceiver = 1\nsender = 6\nstart = 1.5\nend = 3.0\n"
+                "[[faults.link_drop]]\nreceiver = 1\nsender = 0\nstart = 2.0\nend = 3.0\n", tmp_path, "c.toml")
+    import types
+
+    sch = runner._LawSchedule(types.SimpleNamespace(topology=sc.topology), sc)  # (a law: what has a topology)
+    dt, seen = 0.01, {}
+    for k in range(260):
+        t = k * dt
+        law, bridge = sch.at(t)
+        if bridge is not None:
+            seen[round(t, 2)] = (bridge.links.tolist(), bridge.states(t)[:, 0].tolist())
+        sch.hear(t + dt, np.full((7, 3), t + dt), np.zeros((7, 3)))
+    assert 1.99 not in seen  # the leader still heard: nothing bridged
+    links, start = seen[2.0]
+    assert links == [[1, 2], [1, 6], [1, 0]]
+    np.testing.assert_allclose(start, [1.0, 1.5, 2.0], atol=1e-12)

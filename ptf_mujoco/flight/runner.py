@@ -94,27 +94,32 @@ class _LawSchedule:
         self._key: tuple = ()
         self._bridged = None
         self._heard = None  # (states, rates, time) of the vehicles' last broadcast
-        self._lost: dict = {}  # drop index -> (state, rate, time) heard last before it
+        self._lost: dict = {}  # lost link (receiver, sender) -> (state, rate, time) heard last before it
 
     def hear(self, t: float, states: np.ndarray, rates: np.ndarray) -> None:
         """What the vehicles broadcast at time t [s] (:meth:`Flown.heard`): (N + 1, n) each."""
         self._heard = (states, rates, float(t))
 
+    def _links(self, key: tuple) -> tuple:
+        """The links (receiver, sender) the active drops ``key`` take out, each once, in order."""
+        return tuple(dict.fromkeys((self.drops[i].receiver, self.drops[i].sender) for i in key))
+
     def _graph(self, key: tuple):
-        """(law on the graph without the dropped links, the drops to bridge) for active drops ``key``."""
+        """(law on the graph without the dropped links, the links to bridge) for active drops ``key``."""
         if key not in self._cache:
             topo = self.topology
-            for i in key:
-                topo = topo.without_link(self.drops[i].receiver, self.drops[i].sender)
+            lost = self._links(key)
+            for rcv, snd in lost:
+                topo = topo.without_link(rcv, snd)
             heard = topo.adjacency.sum(axis=1) + topo.leader_links  # what each follower still hears
-            bridged = tuple(i for i in key if self.bridge and heard[self.drops[i].receiver - 1] == 0)
-            for i in bridged:  # put the bridged links back: BridgedLinks reroutes them
-                d = self.drops[i]
-                a, b = topo.adjacency.copy(), topo.leader_links.copy()
-                if d.sender == 0:
-                    b[d.receiver - 1] = self.topology.leader_links[d.receiver - 1]
+            bridged = tuple(ln for ln in lost if self.bridge and heard[ln[0] - 1] == 0)
+            a, b = topo.adjacency.copy(), topo.leader_links.copy()
+            for rcv, snd in bridged:  # put the bridged links back: BridgedLinks reroutes them
+                if snd == 0:
+                    b[rcv - 1] = self.topology.leader_links[rcv - 1]
                 else:
-                    a[d.receiver - 1, d.sender - 1] = self.topology.adjacency[d.receiver - 1, d.sender - 1]
+                    a[rcv - 1, snd - 1] = self.topology.adjacency[rcv - 1, snd - 1]
+            if bridged:
                 topo = type(topo)(a, b, require_spanning_tree=False)
             law = copy.copy(self.law)
             law.topology = topo
@@ -128,21 +133,25 @@ class _LawSchedule:
         key = tuple(i for i, d in enumerate(self.drops) if d.start <= t < d.end)
         law, bridged = self._graph(key)
         if key != self._key:
-            for i in bridged:
-                if i not in self._lost and self._heard is not None:
+            lost = self._links(key)
+            for ln in lost:  # what the receiver heard last of each link, from the period it was lost
+                if ln not in self._lost and self._heard is not None:
                     states, rates, t_h = self._heard
-                    snd = self.drops[i].sender
-                    self._lost[i] = (states[snd].copy(), rates[snd].copy(), t_h)
-            for i in set(self._lost) - set(bridged):
-                del self._lost[i]
+                    self._lost[ln] = (states[ln[1]].copy(), rates[ln[1]].copy(), t_h)
+            for ln in set(self._lost) - set(lost):
+                del self._lost[ln]
             self._key = key
-            self._bridged = None
-            live = [i for i in bridged if i in self._lost]
-            if live:
-                start = np.array([self._lost[i][0] + (t - self._lost[i][2]) * self._lost[i][1] for i in live])
-                rate = np.array([self._lost[i][1] for i in live])
-                links = [(self.drops[i].receiver, self.drops[i].sender) for i in live]
-                self._bridged = BridgedLinks(links, law.topology, start, rate, t)
+            live = [ln for ln in bridged if ln in self._lost]
+            old = self._bridged
+            if not live:
+                self._bridged = None
+            elif (old is None or [tuple(x) for x in old.links] != live
+                  or not np.array_equal(old.full.adjacency, law.topology.adjacency)
+                  or not np.array_equal(old.full.leader_links, law.topology.leader_links)):
+                start = np.array([self._lost[ln][0] + (t - self._lost[ln][2]) * self._lost[ln][1] for ln in live])
+                rate = np.array([self._lost[ln][1] for ln in live])
+                self._bridged = BridgedLinks(live, law.topology, start, rate, t)
+            # (the same links on the same graph: the predictions carry on as they were)
         return law, self._bridged
 
     def report(self, t: np.ndarray | None = None, error: np.ndarray | None = None) -> tuple[LinkDrop, ...]:
