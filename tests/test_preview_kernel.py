@@ -70,9 +70,10 @@ class TestAgainstNumpy:
     def test_compiled_verdict_gives_the_numpy_verdicts_answers(self, index):
         ref, new = _pair(index)
         assert (ref["preview_backend"], new["preview_backend"]) == ("numpy", "numba")
-        # the same float operations in the same order, but the compiled preview stops once
-        # settled: the answers must be equal as printed (4 significant digits; the settling
-        # times are multiples of the 10 ms law period, so this is equality)
+        # the same float operations in the same order (but for the rotor wash's terms, equal to
+        # rounding: preview_kernel's docstring), and the compiled preview stops once settled:
+        # the answers must be equal as printed (4 significant digits; the settling times are
+        # multiples of the 10 ms law period, so this is equality)
         assert {k: _printed(new[k]) for k in KEYS} == {k: _printed(ref[k]) for k in KEYS}
 
     def test_the_regression_starts_include_feasible_and_infeasible_ones(self):

@@ -19,6 +19,7 @@ from ptf_mujoco.base.errors import ScenarioError
 from ptf_mujoco.flight.runner import make_plant, run_controller
 from ptf_mujoco.flight.sensing import Localisation
 from ptf_mujoco.scenario import load_scenario
+from ptf_mujoco.scenario.sensing import PRESETS
 
 
 def _with(tmp_path, table: str, duration: float = 8.0):
@@ -34,7 +35,18 @@ def _fly(sc):
 
 def test_an_ideal_sensor_flies_the_run_without_one_bit_for_bit(tmp_path):
     sc = _with(tmp_path, 'preset = "ideal"', duration=3.0)
-    plain = ideal_sensing(load_scenario(SCENARIOS / "hexagon_case1.toml", duration=3.0))
+    # the run without a sensor: hexagon_case1 with its [sensing] table taken out
+    text = (SCENARIOS / "hexagon_case1.toml").read_text()
+    lines, skip = [], False
+    for line in text.splitlines(keepends=True):
+        if line.startswith("["):
+            skip = line.strip() == "[sensing]"
+        if not skip:
+            lines.append(line)
+    bare = "".join(lines)
+    assert "[sensing]" not in bare and "[[controllers]]" in bare
+    plain = load_scenario(write_toml(tmp_path, bare, "plain.toml"), duration=3.0)
+    assert plain.sensing == PRESETS["ideal"] and plain.name == "hexagon_case1"
     a, b = _fly(sc), _fly(plain)
     assert sc.sensing.is_ideal(sc.mujoco.outer_dt)
     assert np.array_equal(a.result.follower_pos, b.result.follower_pos)

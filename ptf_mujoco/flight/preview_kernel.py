@@ -17,7 +17,11 @@ the full-horizon numpy preview on random starts.
 The operations are those of the numpy preview in the same order (the reference layer,
 the tracking law, the filter, the speed clip, the velocity PI with its anti-windup, the
 acceleration clip and the attitude lag), so the settling times agree to the law
-period; what is not bit-for-bit equal is said in the tests.
+period; what is not bit-for-bit equal is said in the tests. The rotor wash is the one
+exception in the order itself: :func:`wake_accel_into` sums g times each share with
+r^2 = dx^2 + dy^2, where the numpy preview takes ``DownwashModel.forces`` (a square root,
+then its square, and the shares summed by einsum), so the wake terms agree to rounding
+(a few 1e-15 m/s^2), not to the bit.
 """
 
 from __future__ import annotations
@@ -217,7 +221,7 @@ def preview_brackets(kind, H, b, lp, h_max, track_gain, brake_accel, leader_bw, 
                         acc[j, i, a] += att[j] * (want[a] - acc[j, i, a])
                         v[j, i, a] += h * acc[j, i, a]
                         if a == 2:
-                            v[j, i, a] -= h * wake[i]  # (the numpy preview's order)
+                            v[j, i, a] -= h * wake[i]  # (after the lag's update, as the numpy preview)
                         p[j, i, a] += h * v[j, i, a]
         if k < n_steps and all_quiet:
             k += 1

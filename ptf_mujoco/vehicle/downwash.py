@@ -231,19 +231,23 @@ def vertical_spacing(model: DownwashModel, *, peak: float, gravity: float, reach
     """The vertical distance [m] at which a vehicle can pass under another and stay clear of it.
 
     Two like vehicles one above the other, both at the tilt limit: their hulls reach
-    ``reach`` towards each other (two :func:`hull_reach`), and the upper one's wake (its
-    thrust holds its weight, ``m g``) pushes the lower one down by ``F / m * peak`` at
-    most, ``F = m g q(dz)`` (:meth:`DownwashModel.fraction` on the axis, taken as a step
-    when it comes under; :func:`force_step_peak`). The spacing is the distance that leaves
-    the hulls' reach between them however far the wake pushes, the fixed point of::
+    ``reach`` towards each other (two :func:`hull_reach`). The upper one's wake (its
+    thrust taken as its weight, ``m g``: the model's wake is that of a vehicle near hover,
+    vertical) puts ``F = m g q(dz)`` on the lower one (:meth:`DownwashModel.fraction` on
+    the axis), a step when it comes under. The push itself takes the lower vehicle away;
+    its inner loop's integral action brings it back to its reference. When the wake comes
+    off (the upper vehicle moves on, or the lower one leaves the wake sideways), the same
+    integral action, no longer opposed, overshoots it upwards, towards the upper vehicle, by
+    the response to the opposite step: at most ``F / m * peak`` (:func:`force_step_peak`,
+    a linear loop). The spacing leaves the hulls' reach between them after that overshoot,
+    the fixed point of::
 
         dz = reach + g peak q(dz)
 
-    (``q`` falls with ``dz``: one root, between ``reach`` and ``reach + g peak``). The wake
-    pushes the lower vehicle away from the upper one, so the push is counted against it
-    only through its tracking: once it has given way the filter holds it at ``dz`` again,
-    and a vehicle that is sent back up into the wake meets the same push. The mass
-    cancels: the wake's force and the thrust that holds it both scale with the weight.
+    (``q`` falls with ``dz``: one root, between ``reach`` and ``reach + g peak``). The mass
+    cancels: the wake's force and the thrust that holds it both scale with the weight. A
+    vehicle accelerating at the tilt limit has 1 / cos(tilt_max) of that thrust (1.22 at
+    35 deg), but its wake then leans with it and leaves the one below the sooner.
 
     Off the axis the wake is narrow (``exp(-r^2 / sigma^2)``: 2 % of it beyond two widths,
     1.7 m at 2.5 m below an X2), so a spacing kept at every horizontal offset, as the
