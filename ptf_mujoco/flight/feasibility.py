@@ -285,7 +285,7 @@ def _downwash_spacing(scenario, spec, envelope: VehicleEnvelope):
     # the tracking law's slope where the law flies on reference states (realise's rule); the
     # velocity loop alone otherwise
     k = 0.0
-    if spec.realisation == "reference":
+    if spec.realisation in ("reference", "paced"):
         k = envelope.inner_bandwidth / spec.separation if spec.track_gain is None else spec.track_gain
     tilt = math.atan(envelope.accel_max / envelope.gravity)  # accel_max = g tan(tilt_max)
     dz = filter_spacing(envelope.downwash, envelope.design, gravity=envelope.gravity, track_gain=k, tilt=tilt,

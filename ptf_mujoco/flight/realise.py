@@ -42,6 +42,7 @@ from ptf_controllers.matched import (
     spectral_radius,
 )
 from ptf_controllers.ptf import PTFLaw, neighbour_velocity_feedforward
+from ptf_controllers.paced import PacedTracking
 from ptf_controllers.reference import BridgedLinks, ReferenceTracking
 from ptf_mujoco.base.errors import SimulationError
 from ptf_mujoco.scenario import ControllerSpec, Scenario
@@ -180,7 +181,7 @@ class Flown:
         True where the command is a smooth trajectory of its own: the leader-state
         feed-forward, and the reference realisation's tracking command.
         """
-        return self.feedforward == "leader_state" or self.realisation == "reference"
+        return self.feedforward == "leader_state" or self.realisation in ("reference", "paced")
 
     #: The compiled law period (:attr:`kernel`): (kind, law constants, filter constants or None).
     kernel: tuple | None = None
@@ -214,7 +215,7 @@ class Flown:
         if self.kernel is not None:
             return self._command_compiled(t, dt, law, p_bar, p0, v0)
         if self.tracker is not None:
-            u = self.tracker(t, dt, p_bar, p0, law=law)
+            u = self.tracker(t, dt, p_bar, p0, law=law, **({"v0": v0} if self.realisation == "paced" else {}))
         else:
             u = law(t, p_bar, p0)
             if self.feedforward == "neighbour_velocity":
@@ -315,11 +316,35 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
         flown.offsets = scenario.offsets
     else:
         flown.flown["safety"] = {"mode": "none"}
+    if flown.realisation == "paced":
+        _plan_against(flown, None if scenario.mujoco is None else scenario.mujoco.speed_max)
     flown.kernel = _command_kernel(flown)
     if flown.kernel is not None:
         flown._offsets_c = np.ascontiguousarray(scenario.offsets, dtype=float)
         flown._cfg = np.zeros(1) if flown.kernel[2] is None else flown.kernel[2]
     return flown
+
+
+#: The paced references' planning distance, in units of the collision filter's distance D:
+#: the planned paths keep this much farther apart than the filter's boundary, so that
+#: tracking errors of the vehicles do not put them on it.
+PLAN_MARGIN = 1.1
+
+
+#: The share of the horizontal speed limit the paced paths may plan with (the rest is the
+#: tracking layer's, to catch up).
+PACE_SPEED_SHARE = 0.7
+
+
+def _plan_against(flown: Flown, speed_max: float | None) -> None:
+    """Give the paced tracker the filter's metric and its planning distance (none without a filter)."""
+    tr = flown.tracker
+    if speed_max is not None:
+        tr.speed_limit = PACE_SPEED_SHARE * speed_max
+    if flown.safety is not None:
+        tr.distance = PLAN_MARGIN * flown.safety.distance
+        tr.metric = np.array([1.0, 1.0, flown.safety.vertical_scale ** 2])
+    flown.flown["pacing"] = tr.plan  # filled in at the flight's first law period
 
 
 def _command_kernel(flown: Flown) -> tuple | None:
@@ -378,7 +403,7 @@ def _law_and_realisation(spec: ControllerSpec, scenario: Scenario, *, dt: float,
         return _baseline(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     if spec.kind == "python":
         return _python(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
-    if spec.realisation == "reference":
+    if spec.realisation in ("reference", "paced"):
         return _reference(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     return _direct(spec, scenario, inner_bandwidth=inner_bandwidth)
 
@@ -488,10 +513,15 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
     law = PTFLaw(topo, c=c, alpha=alpha, sign="tanh", boundary_layer=phi)
     dmax = float(np.diag(topo.H).max())
     h_max = min(dt, phi / (c * dmax))
+    paced = None
+    if spec.realisation == "paced":
+        paced = {"t_arrive": pace_fraction(spec) * spec.tp, "offsets": scenario.offsets}
     tracker, tracking = _tracker(spec, law, topo, dt=dt, h_max=h_max, inner_bandwidth=inner_bandwidth,
-                                 accel_max=accel_max, kernel=_kernel_for(law))
+                                 accel_max=accel_max, kernel=_kernel_for(law), paced=paced)
+    if t_ref > (paced or {}).get("t_arrive", np.inf):
+        raise ValueError(f"the references' T_r = {t_ref:g} s is after the arrival time {paced['t_arrive']:g} s")
     flown = {
-        "realisation": "reference", "c": float(c), "alpha": float(alpha),
+        "realisation": spec.realisation, "c": float(c), "alpha": float(alpha),
         "reference": {
             "tp": float(t_ref), "c": float(c), "alpha": float(alpha), "boundary_layer": float(phi),
             "band": float(phi / c * g * u0), "substep_max": float(h_max),
@@ -499,11 +529,18 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
         },
         "tracking": tracking,
     }
-    return Flown("ptf", law, design, "reference", flown, tracker=tracker)
+    return Flown("ptf", law, design, spec.realisation, flown, tracker=tracker)
+
+
+def pace_fraction(spec: ControllerSpec) -> float:
+    """T_a / T_p, when the paced references arrive, as a share of the prescribed time."""
+    from ptf_mujoco.scenario.controllers import PACE_FRACTION
+
+    return PACE_FRACTION if spec.pace_fraction is None else float(spec.pace_fraction)
 
 
 def _tracker(spec: ControllerSpec, law, topo, *, dt: float, h_max: float, inner_bandwidth: float | None,
-             accel_max: float | None, kernel=None) -> tuple[ReferenceTracking, dict]:
+             accel_max: float | None, kernel=None, paced: dict | None = None) -> tuple[ReferenceTracking, dict]:
     """Layer 2 of the reference realisation for a spec, and its summary entry."""
     if inner_bandwidth is None:  # kinematic plant: tracking of a single integrator
         track, brake, leader_bw = 1.0 / dt / 2.0, math.inf, None
@@ -513,8 +550,9 @@ def _tracker(spec: ControllerSpec, law, topo, *, dt: float, h_max: float, inner_
         # the leader tracker at twice the velocity loop's bandwidth: it adds no lag the
         # vehicles could follow, and keeps position noise out of the feed-forward
         leader_bw = 2.0 * inner_bandwidth
-    tracker = ReferenceTracking(law, topo, h_max=h_max, track_gain=track, leader_bandwidth=leader_bw,
-                                brake_accel=brake if math.isfinite(brake) else 1e12, kernel=kernel)
+    cls, extra = (ReferenceTracking, {}) if paced is None else (PacedTracking, paced)
+    tracker = cls(law, topo, h_max=h_max, track_gain=track, leader_bandwidth=leader_bw,
+                  brake_accel=brake if math.isfinite(brake) else 1e12, kernel=kernel, **extra)
     return tracker, {"gain": float(track), "brake_accel": float(brake), "inner_bandwidth": inner_bandwidth,
                      "leader_filter_bandwidth": leader_bw}
 

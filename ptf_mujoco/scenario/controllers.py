@@ -23,7 +23,7 @@ _REFERENCE_KEYS = ("reference_band", "track_gain", "brake_fraction")
 _REALISE_KEYS = ("realisation", "feedforward", "gains", "separation") + _REFERENCE_KEYS + _SAFETY_KEYS
 _CONTROLLER_KEYS = {
     "ptf": ("kind", "label", "tp", "alpha", "gamma", "alpha_root", "sign", "boundary_layer", "c",
-            "reference_fraction") + _REALISE_KEYS,
+            "reference_fraction", "pace_fraction") + _REALISE_KEYS,
     "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1", "sign", "boundary_layer") + _REALISE_KEYS,
     "tv_prescribed": ("kind", "label", "eta", "t_pre") + _REALISE_KEYS,
     "linear": ("kind", "label", "k") + _REALISE_KEYS,
@@ -139,7 +139,7 @@ _REFERENCE_OPTIONS = {
 def _reference_options(tab: Table, real: str, keys: tuple[str, ...], *, feedforward: str | None = None) -> dict:
     """The reference-realisation options ``keys`` of a controller table (an error for any of
     them when it flies directly, and for a direct-realisation feed-forward when it does not)."""
-    if real != "reference":
+    if real not in ("reference", "paced"):
         for key in keys:
             if tab.has(key):
                 raise tab.err(key, "is an option of realisation = 'reference'")
@@ -170,11 +170,11 @@ def _ptf_spec(tab: Table, label: str, overrides: dict) -> ControllerSpec:
         bl = "auto"
     else:
         bl = tab.float("boundary_layer", required=False, lo=0.0, lo_open=True)
-    if sign == "tanh" and bl is None and tab.data.get("realisation") != "reference" and \
+    if sign == "tanh" and bl is None and tab.data.get("realisation") not in ("reference", "paced") and \
             tab.data.get("gains") != "matched":
         raise tab.err("boundary_layer", "missing: sign = 'tanh' needs a boundary layer", "a number > 0 [m] or 'auto'")
     c = tab.float("c", required=False, lo=0.0, lo_open=True)
-    common = _realise_options(tab)
+    common = _realise_options(tab, paced=True)
     real, gains, ff = common["realisation"], common["gains"], common["feedforward"]
     if gains == "matched":
         if real != "direct":
@@ -186,19 +186,31 @@ def _ptf_spec(tab: Table, label: str, overrides: dict) -> ControllerSpec:
         if sign != "tanh":
             raise tab.err("sign", "gains = 'matched' smooths sgn", "tanh")
     extra = {"gains": gains}
-    if real == "reference":
+    if real in ("reference", "paced"):
         if sign != "tanh":
             raise tab.err("sign", f"'{sign}' cannot drive reference states (their Euler substeps need a "
                           "bounded slope)", "tanh")
     extra.update(_reference_options(tab, real, ("reference_fraction",) + _REFERENCE_KEYS, feedforward=ff))
+    if real == "paced":
+        # T_a = pace_fraction T_p, no earlier than the references' T_r = reference_fraction T_p
+        lo = extra["reference_fraction"]
+        extra["pace_fraction"] = tab.float("pace_fraction", max(PACE_FRACTION, lo), lo=lo, hi=1.0)
+    elif tab.has("pace_fraction"):
+        raise tab.err("pace_fraction", "is an option of realisation = 'paced'")
     return ControllerSpec("ptf", label, tp=tp, alpha=alpha, gamma=gamma, alpha_root=root,
                           sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=common["separation"],
                           realisation=real, **extra)
 
 
-def _realise_options(tab: Table) -> dict:
-    """The options every law shares: realisation, gains, feed-forward (direct), separation."""
-    return dict(realisation=tab.str("realisation", "direct", choices=("direct", "reference")),
+#: T_a / T_p of the paced references where a controller gives none (realisation = "paced").
+PACE_FRACTION = 0.6
+
+
+def _realise_options(tab: Table, *, paced: bool = False) -> dict:
+    """The options every law shares: realisation, gains, feed-forward (direct), separation
+    (``paced``: the law may fly on paced references, ``realisation = "paced"``)."""
+    choices = ("direct", "reference", "paced") if paced else ("direct", "reference")
+    return dict(realisation=tab.str("realisation", "direct", choices=choices),
                 gains=tab.str("gains", "published", choices=("published", "matched")),
                 feedforward=tab.str("feedforward", "none", choices=("none", "neighbour_velocity", "leader_state")),
                 separation=tab.float("separation", 3.0, lo=0.0, lo_open=True))

@@ -1,0 +1,189 @@
+"""Paced references (ptf_controllers.paced, realisation = "paced"): the time law, the planner,
+the leader-frame paths, and flights whose arrival T_p sets."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS, write_toml
+
+from ptf_controllers.graph import Topology
+from ptf_controllers.paced import (
+    MIN_LEVER,
+    PacedTracking,
+    closing_clearance,
+    min_jerk,
+    plan_via_points,
+    relative_paths,
+)
+from ptf_controllers.ptf import PTFLaw
+from ptf_mujoco.base.errors import ScenarioError
+from ptf_mujoco.flight.runner import run_controller
+from ptf_mujoco.scenario import load_scenario
+
+PAPER_L = [[2, -1, 0, 0, 0, -1], [-1, 1, 0, 0, 0, 0], [0, -1, 1, 0, 0, 0],
+           [0, 0, -1, 1, 0, 0], [0, 0, 0, -1, 1, 0], [0, 0, 0, 0, -1, 1]]
+PAPER_B = [1, 0, 1, 0, 0, 0]
+
+
+def test_the_minimum_jerk_law_against_its_closed_form():
+    # s = 10 t^3 - 15 t^4 + 6 t^5: 0 and 1 at the ends with zero slope, 1/2 at the middle where
+    # its slope peaks at 15/8 (Hogan 1984); clipped outside [0, 1]
+    tau = np.array([-0.5, 0.0, 0.25, 0.5, 0.75, 1.0, 1.5])
+    s, ds = min_jerk(tau)
+    np.testing.assert_allclose(s, [0, 0, 0.103515625, 0.5, 0.896484375, 1, 1], atol=1e-15)
+    np.testing.assert_allclose(ds, [0, 0, 30 * 0.25**2 * 0.75**2, 1.875, 30 * 0.75**2 * 0.25**2, 0, 0], atol=1e-15)
+    grid = np.linspace(0, 1, 100001)
+    assert min_jerk(grid)[1].max() == pytest.approx(1.875, abs=1e-9)
+
+
+def test_the_relative_paths_run_from_the_starts_to_the_slots_with_their_own_velocity():
+    rng = np.random.default_rng(5)
+    a, h, c = rng.normal(size=(3, 4, 3))
+    a[0] = h[0] = c[0] = 0.0  # the leader's row
+    s, pos, vel = relative_paths(4.0, a, h, c, samples=4001)
+    np.testing.assert_allclose(pos[0], a, atol=1e-15)
+    np.testing.assert_allclose(pos[-1], h, atol=1e-15)
+    # the velocity is the time derivative of the positions: central differences on a 1 ms grid
+    # agree to O(dt^2) of the path's third derivative (< 1e-5 m/s here)
+    fd = (pos[2:] - pos[:-2]) / (2 * 4.0 / 4000)
+    np.testing.assert_allclose(vel[1:-1], fd, atol=1e-5)
+
+
+def _envelope_start(rng, n=6):
+    """A start as the envelope sweeps draw them: within 6 m of the leader, 1.5-5 m up (the leader
+    at 3 m), at least 1 m apart (the leader included); relative to the leader."""
+    pts = [np.zeros(3)]
+    while len(pts) < n + 1:
+        r, th = 6.0 * np.sqrt(rng.random()), 2 * np.pi * rng.random()
+        p = np.array([r * np.cos(th), r * np.sin(th), rng.uniform(1.5, 5.0) - 3.0])
+        if all(np.linalg.norm(p - q) >= 1.0 for q in pts):
+            pts.append(p)
+    return np.array(pts)
+
+
+def _hexagon():
+    ang = np.arange(6) * np.pi / 3
+    return np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0.25 * (-1.0) ** np.arange(6)], axis=1)
+
+
+def test_the_planned_paths_keep_every_closing_pair_outside_the_distance():
+    # 40 starts of a seed of their own; an independent dense check (2001 samples, the paths
+    # written out here) of what the planner promises: wherever a pair closes in, away from the
+    # starts and slots (4 s (1 - s) >= MIN_LEVER), it is at least the planning distance apart
+    # in the filter's metric. On the envelope's seed 2 the planner cleared 50 of 50 starts;
+    # here at least 38 of 40 must be cleared, and every one it says is clear must be.
+    rng = np.random.default_rng(20261217)
+    w = np.array([1.0, 1.0, 1.914**2])  # the X2's filter metric under hexagon_case1 (s = 1.91)
+    dist = 1.1 * 1.1
+    slots = np.vstack([np.zeros(3), _hexagon()])
+    cleared = 0
+    for _ in range(40):
+        rel = _envelope_start(rng)
+        bumps, conflicts, left = plan_via_points(4.2, rel, slots, dist, w)
+        assert np.all(bumps[0] == 0.0)  # the leader keeps its path
+        tau = np.linspace(0, 1, 2001)
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        ds = 30 * tau**2 * (1 - tau) ** 2
+        lever = 4 * s * (1 - s)
+        p = (1 - s)[:, None, None] * rel + s[:, None, None] * slots + lever[:, None, None] * bumps
+        v = ds[:, None, None] * (slots - rel + (4 * (1 - 2 * s))[:, None, None] * bumps)
+        r, rv = p[:, :, None] - p[:, None], v[:, :, None] - v[:, None]
+        d = np.sqrt(np.einsum("...k,k,...k->...", r, w, r))
+        closing = np.einsum("...k,k,...k->...", r, w, rv) < 0
+        live = (lever >= MIN_LEVER)[:, None, None] & closing
+        iu = np.triu_indices(7, 1)
+        worst = np.where(live, d, np.inf)[:, iu[0], iu[1]].min()
+        if left == 0:
+            cleared += 1
+            # the planner samples 201 points; between them a closing pair moves at most
+            # 3 m/s x 21 ms = 6 cm (the paths' relative speed at T_a = 4.2 s, via-points included)
+            assert worst >= dist - 0.06
+    assert cleared >= 38
+
+
+def test_closing_clearance_ignores_pairs_that_open():
+    # two vehicles moving straight apart: never closing, no margin however close they start
+    rel = np.array([[0, 0, 0], [0.5, 0, 0], [-0.5, 0, 0.0]])
+    slots = np.array([[0, 0, 0], [3.0, 0, 0], [-3.0, 0, 0]])
+    m, _, _ = closing_clearance(4.0, rel, slots, np.zeros((3, 3)), 1.2, np.ones(3))
+    assert np.isinf(m[1, 2]) and np.isinf(m[0, 1])
+    # head on through each other: the pair closes and comes within the distance
+    slots2 = np.array([[0, 0, 0], [-3.0, 0.1, 0], [3.0, -0.1, 0.0]])
+    rel2 = np.array([[0, 0, 0], [3.0, 0, 0], [-3.0, 0, 0.0]])
+    m2, _, _ = closing_clearance(4.0, rel2, slots2, np.zeros((3, 3)), 1.2, np.ones(3))
+    assert m2[1, 2] < 0
+
+
+def test_the_planned_relative_paths_do_not_depend_on_the_leader():
+    # With the references at the leader (r_i = p_0), q_i - q_j is (1 - s)(d_i - d_j) +
+    # 4 s (1 - s)(c_i - c_j): two leaders on different paths give the same relative plan
+    topo = Topology.from_laplacian(PAPER_L, PAPER_B)
+    law = PTFLaw(topo, c=1.0, alpha=1.5, sign="tanh", boundary_layer=0.1)
+    offsets = _hexagon()
+    rng = np.random.default_rng(3)
+    start = _envelope_start(rng)[1:] - offsets  # formation-corrected, the leader at the origin
+    out = []
+    for lead in (lambda t: np.zeros(3), lambda t: np.array([2.0 * t, np.sin(3 * t), 0.2 * t * t])):
+        tr = PacedTracking(law, topo, t_arrive=4.2, offsets=offsets, distance=1.21, metric=(1, 1, 3.66),
+                           h_max=0.01, track_gain=3.7, brake_accel=3.4)
+        tr.reset(start)
+        tr(0.0, 0.01, start, lead(0.0))
+        rel = []
+        for t in np.linspace(0.0, 4.2, 8):
+            q = tr.planned(t, r=np.repeat(lead(t)[None], 6, axis=0))
+            rel.append(q - q[0])
+        out.append(np.array(rel))
+    np.testing.assert_allclose(out[0], out[1], atol=1e-12)
+
+
+def _paced(tp: float, duration: float):
+    sc = load_scenario(SCENARIOS / "hexagon_paced.toml", duration=duration)
+    return sc, dataclasses.replace(sc.controllers[0], tp=tp)
+
+
+def test_the_prescribed_time_paces_the_flight():
+    # The planned references arrive at T_a = 0.6 T_p: 3.0 s and 4.2 s at T_p = 5 s and 7 s. The
+    # vehicles track the plan with the tracking layer's lag, so neither flight settles before
+    # its plan does, less 0.3 s (about the lag 1 / k = 0.27 s), and both settle by T_p; the
+    # later T_p settles no earlier and flies gentler over the same 8 s (less command energy:
+    # the same paths on a slower time law)
+    runs = {}
+    for tp in (5.0, 7.0):
+        sc, spec = _paced(tp, 8.0)
+        run = run_controller(sc, spec, min_feasible_tp=False)
+        pacing = run.flown.flown["pacing"]
+        assert pacing["t_arrive"] == pytest.approx(0.6 * tp) and pacing["conflicts_left"] == 0
+        tr = run.flown.tracker
+        # when the plan itself comes within settle_tol of the formation and stays (the
+        # references at the leader: the plan's error is (1 - s) d + 4 s (1 - s) c)
+        t = np.arange(0, tp, 0.01)
+        s = min_jerk(t / tr.t_arrive)[0]
+        err = np.linalg.norm((1 - s)[:, None, None] * tr.lead_offset
+                             + (4 * s * (1 - s))[:, None, None] * tr.bumps, axis=2).max(axis=1)
+        planned = t[np.flatnonzero(err > sc.settle_tol)[-1] + 1]
+        settle = run.metrics.settling_time
+        assert planned - 0.3 <= settle <= tp, (tp, planned, settle)
+        runs[tp] = run
+    assert runs[7.0].metrics.settling_time >= runs[5.0].metrics.settling_time
+    assert runs[7.0].metrics.energy < runs[5.0].metrics.energy
+
+
+@pytest.mark.parametrize("extra, field, fragment", [
+    ("pace_fraction = 0.4\n", "pace_fraction", "out of range (valid: a number >= 0.5 and <= 1)"),
+    ("pace_fraction = 1.5\n", "pace_fraction", "out of range (valid: a number >= 0.5 and <= 1)"),
+])
+def test_bad_pace_fractions_name_the_field_and_the_range(tmp_path, extra, field, fragment):
+    text = ("[[controllers]]\nkind = 'ptf'\ntp = 7.0\nalpha = 1.5\nsign = 'tanh'\nrealisation = 'paced'\n"
+            "reference_fraction = 0.5\n" + extra)
+    with pytest.raises(ScenarioError, match=rf"controllers\[0\]\.{field}: .*{fragment.replace('(', '[(]').replace(')', '[)]')}"):
+        load_scenario(write_toml(tmp_path, text, extends="hexagon_case1.toml"))
+
+
+def test_pace_fraction_belongs_to_the_paced_realisation(tmp_path):
+    text = ("[[controllers]]\nkind = 'ptf'\ntp = 7.0\nalpha = 1.5\nsign = 'tanh'\nrealisation = 'reference'\n"
+            "pace_fraction = 0.7\n")
+    with pytest.raises(ScenarioError, match=r"pace_fraction: is an option of realisation = 'paced'"):
+        load_scenario(write_toml(tmp_path, text, extends="hexagon_case1.toml"))
+    sc = load_scenario(SCENARIOS / "hexagon_paced.toml")
+    assert sc.controllers[0].realisation == "paced" and sc.controllers[0].pace_fraction == 0.6
