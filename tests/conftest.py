@@ -366,3 +366,20 @@ def ideal_sensing(scenario):
     from ptf_mujoco.scenario.sensing import PRESETS
 
     return dataclasses.replace(scenario, sensing=PRESETS["ideal"])
+
+
+def record_segment_exits(monkeypatch) -> list:
+    """Spy on ``flight_kernel.Segments.fly``: the list returned fills with each call's exit
+    reason (DONE, BOOK, TABLE, NOT_FINITE), the compiled run of periods otherwise unchanged."""
+    from ptf_mujoco.flight import flight_kernel
+
+    seen: list = []
+    real = flight_kernel.Segments.fly
+
+    def fly(self, k, j):
+        out = real(self, k, j)
+        seen.append(out[0])
+        return out
+
+    monkeypatch.setattr(flight_kernel.Segments, "fly", fly)
+    return seen

@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, ideal_sensing
+from conftest import SCENARIOS, ideal_sensing, record_segment_exits
 
 from ptf_mujoco.flight.runner import make_plant, run_controller
 from ptf_mujoco.scenario import load_scenario
@@ -71,15 +71,7 @@ def test_the_cases_reach_every_exit(monkeypatch):
     # (2.048 s each), and hexagon_unfiltered collides (README: within 0.4 s)
     from ptf_mujoco.flight import flight_kernel
 
-    seen = []
-    real = flight_kernel.Segments.fly
-
-    def fly(self, k, j):
-        out = real(self, k, j)
-        seen.append(out[0])
-        return out
-
-    monkeypatch.setattr(flight_kernel.Segments, "fly", fly)
+    seen = record_segment_exits(monkeypatch)
     for name, duration in (("hexagon_case1", 4.5), ("hexagon_unfiltered", 1.0)):
         sc = ideal_sensing(load_scenario(SCENARIOS / f"{name}.toml", duration=duration))
         plant = make_plant(sc)

@@ -16,7 +16,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import SCENARIOS, record_segment_exits
 
 from ptf_mujoco.flight.runner import make_plant, run_controller
 from ptf_mujoco.flight.sensing import (
@@ -102,15 +102,7 @@ def test_a_sensed_run_across_plan_tables_and_with_loss_gives_the_same_bits(monke
 
     plant = make_plant(sc)
     plant.REFERENCE_BLOCK = 1024
-    seen = []
-    real_fly = flight_kernel.Segments.fly
-
-    def fly(self, k, j):
-        out = real_fly(self, k, j)
-        seen.append(out[0])
-        return out
-
-    monkeypatch.setattr(flight_kernel.Segments, "fly", fly)
+    seen = record_segment_exits(monkeypatch)
     fast = run_controller(sc, sc.controllers[0], plant)
     monkeypatch.setattr(flight_kernel, "segments_for", lambda *a, **k: None)
     slow = run_controller(sc, sc.controllers[0], plant)
