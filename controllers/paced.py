@@ -194,8 +194,10 @@ class PacedTracking(ReferenceTracking):
         if not t_arrive > 0:
             raise ValueError(f"t_arrive = {t_arrive:g} s must be > 0")
         self.t_pace = self.t_arrive = float(t_arrive)
-        #: The planned paths' largest horizontal speed [m/s]; T_a grows where they would
-        #: exceed it (None: no limit).
+        #: The planned paths' largest horizontal speed relative to the leader [m/s]; T_a grows
+        #: where they would exceed it (None: no limit). The leader's own speed is not taken off:
+        #: the vehicles start at rest whatever its plan says, so the flight and the verdict's
+        #: preview (whose leader flies its plan from the start) would plan differently.
         self.speed_limit = None
         self.offsets = np.asarray(offsets, dtype=float)
         self.distance = None if distance is None else float(distance)
@@ -211,7 +213,7 @@ class PacedTracking(ReferenceTracking):
         self.bumps = None
         self.plan.clear()
 
-    def _plan(self, p0: np.ndarray, v0: np.ndarray) -> None:
+    def _plan(self, p0: np.ndarray) -> None:
         """The plan, at the first law period: the start relative to the leader, the via-points
         and the arrival time; the law's references start at the leader."""
         n, dim = self.start.shape
@@ -232,10 +234,9 @@ class PacedTracking(ReferenceTracking):
                 break
             _, _, vel = relative_paths(self.t_arrive, rel, slots, np.vstack([np.zeros(dim), self.bumps]))
             v = float(np.hypot(vel[..., 0], vel[..., 1]).max())
-            room = max(self.speed_limit - float(np.hypot(v0[0], v0[1])), 0.25 * self.speed_limit)
-            if v <= room:
+            if v <= self.speed_limit:
                 break
-            self.t_arrive *= v / room  # the relative paths' speed scales as 1 / T_a
+            self.t_arrive *= v / self.speed_limit  # the relative paths' speed scales as 1 / T_a
         self.plan.update(t_arrive=self.t_arrive, t_pace=self.t_pace,
                          deconfliction="via_points" if plan3 else "none",
                          planning_distance=self.distance, conflicts=[list(c) for c in conflicts],
@@ -249,12 +250,11 @@ class PacedTracking(ReferenceTracking):
 
     def __call__(self, t: float, dt: float, p_bar: np.ndarray, p0: np.ndarray, law=None, bridge=None,
                  v0: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`ReferenceTracking.__call__` on the planned references. The first call plans
-        (from ``p_bar``'s starts and the measured leader ``p0``); ``v0``, the leader's measured
-        velocity [m/s] then (None: at rest), leaves the planned paths' speed the room under
-        :attr:`speed_limit` that the leader's motion does not take."""
+        """:meth:`ReferenceTracking.__call__` on the planned references. The first call plans,
+        from ``p_bar``'s starts and the measured leader ``p0`` (``v0``, the leader's measured
+        velocity, is accepted for the realisation's call and not used)."""
         if self.bumps is None:
-            self._plan(np.asarray(p0, dtype=float), np.zeros_like(p0) if v0 is None else np.asarray(v0, dtype=float))
+            self._plan(np.asarray(p0, dtype=float))
         p0 = self.leader_estimate(dt, p0)
         q0 = self.planned(t)
         correction = braking_gain(q0 - p_bar, self.track_gain, self.brake_accel)

@@ -331,8 +331,8 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
 PLAN_MARGIN = 1.1
 
 
-#: The share of the horizontal speed limit the paced paths may plan with (the rest is the
-#: tracking layer's, to catch up).
+#: The share of the horizontal speed limit the paced paths may plan with, relative to the
+#: leader (the rest is the tracking layer's, to catch up, and the leader's own motion's).
 PACE_SPEED_SHARE = 0.7
 
 
