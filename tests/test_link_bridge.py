@@ -157,3 +157,22 @@ def test_each_lost_link_is_predicted_from_what_was_heard_when_it_was_lost(tmp_pa
     links, start = seen[2.0]
     assert links == [[1, 2], [1, 6], [1, 0]]
     np.testing.assert_allclose(start, [1.0, 1.5, 2.0], atol=1e-12)
+
+
+def test_drops_that_only_together_cut_a_follower_off_each_report_it(tmp_path):
+    # follower 1 hears the leader, follower 2 and follower 6; each drop alone keeps it reached,
+    # the three together (overlapping over 2-3 s) cut it off, and follower 2, which hears only
+    # follower 1, with it: every one of the three drops reports followers 1 and 2 cut off
+    sc = _drops("[[faults.link_drop]]\nreceiver = 1\nsender = 2\nstart = 1.0\nend = 3.0\n"
+                "[[faults.link_drop]]\nreceiver = 1\nsender = 6\nstart = 1.5\nend = 3.0\n"
+                "[[faults.link_drop]]\nreceiver = 1\nsender = 0\nstart = 2.0\nend = 3.0\n", tmp_path, "d.toml")
+    import types
+
+    sch = runner._LawSchedule(types.SimpleNamespace(topology=sc.topology), sc)
+    reports = sch.report()
+    assert [r.unreachable for r in reports] == [(1, 2)] * 3
+    assert all(r.breaks_spanning_tree for r in reports)
+    # a drop with nothing overlapping it judges its own link only
+    alone = _drops("[[faults.link_drop]]\nreceiver = 1\nsender = 0\nstart = 2.0\nend = 3.0\n", tmp_path, "e.toml")
+    (r,) = runner._LawSchedule(types.SimpleNamespace(topology=alone.topology), alone).report()
+    assert r.unreachable == () and not r.breaks_spanning_tree

@@ -155,7 +155,9 @@ class _LawSchedule:
         return law, self._bridged
 
     def report(self, t: np.ndarray | None = None, error: np.ndarray | None = None) -> tuple[LinkDrop, ...]:
-        """Each link drop with the followers it cut off from the leader (if any).
+        """Each link drop with the followers cut off from the leader while it lasts (if any):
+        those the graph without this drop's link and every other drop's that overlaps it in
+        time cannot reach (drops that only together cut a follower off each say so).
 
         With the run's sample times ``t`` (K,) [s] and per-follower errors ``error``
         (K, N) [m]: each follower's worst error during the drop and after it (until the
@@ -164,7 +166,11 @@ class _LawSchedule:
         starts = sorted(d.start for d in self.drops)
         out = []
         for d in self.drops:
-            cut = self.topology.without_link(d.receiver, d.sender).unreachable
+            topo = self.topology
+            for e in self.drops:  # this drop and those that overlap it
+                if e is d or (e.start < d.end and d.start < e.end):
+                    topo = topo.without_link(e.receiver, e.sender)
+            cut = topo.unreachable
             during = after = ()
             if t is not None:
                 later = [s for s in starts if s >= d.end]
