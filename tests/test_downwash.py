@@ -206,11 +206,12 @@ def test_a_run_with_downwash_samples_and_records_the_force_on_each_vehicle(tmp_p
 
 # --- the collision filter's vertical spacing ----------------------------------------------
 
+from ptf_controllers.safety import VerticalSpacing  # noqa: E402
 from ptf_mujoco.vehicle.downwash import (  # noqa: E402
+    SCALE_MAX,
     filter_spacing,
     force_step_peak,
     hull_reach,
-    vertical_scale,
     vertical_spacing,
 )
 
@@ -269,7 +270,7 @@ def test_the_spacing_leaves_the_tilted_hulls_clear_of_each_other_under_the_model
     # for the X2 under hexagon_case1's loop: 0.44 m of hulls and 0.12-0.14 m of push (5.6 N of
     # the model at 0.5-0.6 m, 0.024 m per N), so 0.55-0.6 m: the filter's old 2.0 at D = 1.1 m
     assert 0.55 < dz < 0.60
-    assert vertical_scale(1.1, dz) == pytest.approx(1.1 / dz)
+    assert VerticalSpacing(dz, scale_max=SCALE_MAX).scale(1.1) == pytest.approx(1.1 / dz)
     with pytest.raises(ValueError, match="reach"):
         vertical_spacing(dw, peak=peak, gravity=G, reach=0.0)
 
@@ -283,7 +284,7 @@ def test_the_filters_ellipsoid_holds_the_wake_below_its_axis_value():
     dist = 1.1
     dz = vertical_spacing(dw, peak=force_step_peak(KP, KI, setpoint_weight=B, track_gain=3.7, motor_tau=TAU),
                           gravity=G, reach=2 * hull_reach(DISC, HALF, TILT))
-    s = vertical_scale(dist, dz)
+    s = VerticalSpacing(dz, scale_max=SCALE_MAX).scale(dist)
     assert s == pytest.approx(dist / dz)
     th = np.linspace(0.0, math.pi / 2, 2001)
     r, down = dist * np.sin(th), dist * np.cos(th) / s
@@ -291,7 +292,8 @@ def test_the_filters_ellipsoid_holds_the_wake_below_its_axis_value():
     assert share.max() == pytest.approx(float(dw.fraction(dz, 0.0)), rel=1e-12)
     assert int(np.argmax(share)) == 0
     # the scale is capped where the wake needs no spacing (the hull's aspect ratio would allow more)
-    assert vertical_scale(dist, 0.0) == 10.0 and vertical_scale(dist, 0.05) == 10.0
+    assert VerticalSpacing(0.0, scale_max=SCALE_MAX).scale(dist) == 10.0
+    assert VerticalSpacing(0.05, scale_max=SCALE_MAX).scale(dist) == 10.0
 
 
 def test_the_scenario_default_and_what_flies(tmp_path):

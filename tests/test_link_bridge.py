@@ -3,7 +3,7 @@ with the sender's last heard state, predicted forward (ptf_controllers.reference
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, write_toml
+from conftest import PAPER_B, PAPER_L, SCENARIOS, write_toml
 
 from ptf_controllers.graph import Topology, TopologyError
 from ptf_controllers.reference import BridgedLinks
@@ -11,9 +11,6 @@ from ptf_mujoco.flight import runner
 from ptf_mujoco.flight.metrics import formation_error
 from ptf_mujoco.scenario import load_scenario
 
-PAPER_L = [[2, -1, 0, 0, 0, -1], [-1, 1, 0, 0, 0, 0], [0, -1, 1, 0, 0, 0],
-           [0, 0, -1, 1, 0, 0], [0, 0, 0, -1, 1, 0], [0, 0, 0, 0, -1, 1]]
-PAPER_B = [1, 0, 1, 0, 0, 0]
 
 
 def test_bridged_graph_reroutes_each_lost_link_to_a_stand_in():

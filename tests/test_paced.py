@@ -5,7 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS, write_toml
+from conftest import PAPER_B, PAPER_L, SCENARIOS, hexagon_offsets, write_toml
 
 from ptf_controllers.graph import Topology
 from ptf_controllers.paced import (
@@ -21,9 +21,6 @@ from ptf_mujoco.base.errors import ScenarioError
 from ptf_mujoco.flight.runner import run_controller
 from ptf_mujoco.scenario import load_scenario
 
-PAPER_L = [[2, -1, 0, 0, 0, -1], [-1, 1, 0, 0, 0, 0], [0, -1, 1, 0, 0, 0],
-           [0, 0, -1, 1, 0, 0], [0, 0, 0, -1, 1, 0], [0, 0, 0, 0, -1, 1]]
-PAPER_B = [1, 0, 1, 0, 0, 0]
 
 
 def test_the_minimum_jerk_law_against_its_closed_form():
@@ -62,11 +59,6 @@ def _envelope_start(rng, n=6):
     return np.array(pts)
 
 
-def _hexagon():
-    ang = np.arange(6) * np.pi / 3
-    return np.stack([1.5 * np.cos(ang), 1.5 * np.sin(ang), 0.25 * (-1.0) ** np.arange(6)], axis=1)
-
-
 def test_the_planned_paths_keep_every_closing_pair_outside_the_distance():
     # 40 starts of a seed of their own; an independent dense check (2001 samples, the paths
     # written out here) of what the planner promises: wherever a pair closes in, away from the
@@ -76,7 +68,7 @@ def test_the_planned_paths_keep_every_closing_pair_outside_the_distance():
     rng = np.random.default_rng(20261217)
     w = np.array([1.0, 1.0, 1.914**2])  # the X2's filter metric under hexagon_case1 (s = 1.91)
     dist = 1.1 * 1.1
-    slots = np.vstack([np.zeros(3), _hexagon()])
+    slots = np.vstack([np.zeros(3), hexagon_offsets()])
     cleared = 0
     for _ in range(40):
         rel = _envelope_start(rng)
@@ -120,7 +112,7 @@ def test_the_planned_relative_paths_do_not_depend_on_the_leader():
     # 4 s (1 - s)(c_i - c_j): two leaders on different paths give the same relative plan
     topo = Topology.from_laplacian(PAPER_L, PAPER_B)
     law = PTFLaw(topo, c=1.0, alpha=1.5, sign="tanh", boundary_layer=0.1)
-    offsets = _hexagon()
+    offsets = hexagon_offsets()
     rng = np.random.default_rng(3)
     start = _envelope_start(rng)[1:] - offsets  # formation-corrected, the leader at the origin
     out = []

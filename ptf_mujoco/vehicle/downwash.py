@@ -265,13 +265,6 @@ def vertical_spacing(model: DownwashModel, *, peak: float, gravity: float, reach
     return float(brentq(gap, reach, reach + push, xtol=1e-12))
 
 
-def vertical_scale(distance: float, spacing: float) -> float:
-    """The filter's vertical scale ``s = D / dz_safe`` (vehicles pass ``D / s`` apart vertically), at most :data:`SCALE_MAX`."""
-    if not distance > 0:
-        raise ValueError(f"distance must be > 0 m, got {distance}")
-    return SCALE_MAX if spacing * SCALE_MAX <= distance else distance / spacing
-
-
 def filter_spacing(model: DownwashModel, design, *, gravity: float, track_gain: float, tilt: float,
                    disc_radius: float, half_height: float) -> float:
     """:func:`vertical_spacing` for vehicles flown by the inner loop ``design`` (an
