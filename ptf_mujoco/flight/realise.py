@@ -210,16 +210,21 @@ class Flown:
         receivers of lost links use the senders' predicted states instead
         (:meth:`heard` gives what a sender's receivers last heard).
         """
-        if bridge is not None:
-            return self._command_bridged(t, dt, law, p_bar, p0, v, v0, bridge)
         if self.kernel is not None:
-            return self._command_compiled(t, dt, law, p_bar, p0, v0)
-        if self.tracker is not None:
-            u = self.tracker(t, dt, p_bar, p0, law=law, **({"v0": v0} if self.realisation == "paced" else {}))
+            if bridge is None:
+                return self._command_compiled(t, dt, law, p_bar, p0, v0)
+            u = self._compiled_tracking_bridged(t, dt, law, p_bar, p0, bridge)
+        elif self.tracker is not None:
+            u = self.tracker(t, dt, p_bar, p0, law=law, bridge=bridge,
+                             **({"v0": v0} if self.realisation == "paced" else {}))
         else:
-            u = law(t, p_bar, p0)
+            n, pb, vv = len(p_bar), p_bar, v
+            if bridge is not None:  # the law on the bridged graph, the stand-ins holding the predictions
+                law = bridge.law(law)
+                pb, vv = np.concatenate([p_bar, bridge.states(t)]), np.concatenate([v, bridge.rate])
+            u = law(t, pb, p0)[:n]
             if self.feedforward == "neighbour_velocity":
-                u = u + neighbour_velocity_feedforward(law.topology, v, v0)
+                u = u + neighbour_velocity_feedforward(law.topology, vv, v0)[:n]
             elif self.feedforward == "leader_state":
                 u = u + v0
         if self.safety is not None:
@@ -243,34 +248,21 @@ class Flown:
             return np.vstack([lead, r]), np.vstack([v0, rate])
         return np.vstack([lead, p_bar + dt * v]), np.vstack([v0, v])
 
-    def _command_bridged(self, t, dt, law, p_bar, p0, v, v0, bridge: BridgedLinks) -> np.ndarray:
-        """:meth:`command` with lost links bridged: the steps of the compiled period in its
-        pieces (the leader tracker and the tracking law compiled where :attr:`kernel` is),
-        the references advanced on the bridged graph."""
-        tr = self.tracker
-        if tr is None:
-            pb = np.concatenate([p_bar, bridge.states(t)])
-            u = bridge.law(law)(t, pb, p0)[: len(p_bar)]
-            if self.feedforward == "neighbour_velocity":
-                vb = np.concatenate([v, bridge.rate])
-                u = u + neighbour_velocity_feedforward(bridge.topology, vb, v0)[: len(p_bar)]
-            elif self.feedforward == "leader_state":
-                u = u + v0
-        elif self.kernel is not None:
-            from ptf_controllers.reference_kernel import braking_gain_into, leader_estimate_into
+    def _compiled_tracking_bridged(self, t, dt, law, p_bar, p0, bridge: BridgedLinks) -> np.ndarray:
+        """The tracking layer's command (before the filter) of the compiled period with lost links
+        bridged, in its pieces: the leader tracker (on this object's compiled state, as
+        :meth:`_command_compiled` keeps it) and the tracking law compiled, the references
+        advanced on the bridged graph."""
+        from ptf_controllers.reference_kernel import braking_gain_into, leader_estimate_into
 
-            p0 = np.asarray(p0, dtype=float)
-            p0e = p0.copy()
-            if self._leader_bw > 0:
-                leader_estimate_into(self._est, p0, self._leader_bw, float(dt), p0e)
-            corr = np.empty_like(tr.r)
-            braking_gain_into(tr.r - p_bar, tr.track_gain, tr.brake_accel, corr)
-            u = tr.advance(t, dt, p0e, law, bridge) + corr
-        else:
-            u = tr(t, dt, p_bar, p0, law=law, bridge=bridge)
-        if self.safety is not None:
-            u = self.safety(np.vstack([p0, p_bar + self.offsets]), u, v0)
-        return u
+        tr = self.tracker
+        p0 = np.asarray(p0, dtype=float)
+        p0e = p0.copy()
+        if self._leader_bw > 0:
+            leader_estimate_into(self._est, p0, self._leader_bw, float(dt), p0e)
+        corr = np.empty_like(tr.r)
+        braking_gain_into(tr.r - p_bar, tr.track_gain, tr.brake_accel, corr)
+        return tr.advance(t, dt, p0e, law, bridge) + corr
 
     def _command_compiled(self, t, dt, law, p_bar, p0, v0) -> np.ndarray:
         from ptf_controllers.command_kernel import reference_command_into
