@@ -127,6 +127,10 @@ def _assert_same_run(sc, a, b):
     for key in ("max_error_after_tp", "rms_error_after_tp", "final_error"):  # norms of position differences
         x, y = ma.pop(key), mb.pop(key)
         assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, rel=0, abs=2 * tol), key
+    # the detour (to the same settling sample): K - 1 segment lengths and two gaps, each such a
+    # norm of differences of the positions, each within 2 tol twice over
+    x, y = ma.pop("detour"), mb.pop("detour")
+    assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, rel=0, abs=4 * tol * (ra.t.size + 1))
     ma.pop("energy"), mb.pop("energy")
     assert ma == mb
     assert a.extra == b.extra  # status, t_end and a failure's message

@@ -47,7 +47,7 @@ def reference(tmp_path_factory) -> Path:
 def test_outputs(reference):
     header = (reference / "runs.csv").read_text().splitlines()[0].split(",")
     for col in ("sample", "graph", "tp", "controller", "seed", "faults", "status", "reason", "settling_time",
-                "settled_by_tp", "max_error_after_tp", "min_separation", "min_hull_separation", "feasible",
+                "settled_by_tp", "max_error_after_tp", "detour", "min_separation", "min_hull_separation", "feasible",
                 "predicted_settling", "min_feasible_tp", "energy", "saturation_fraction", "wall_s",
                 "p1_x", "p6_y"):
         assert col in header
@@ -113,6 +113,31 @@ def test_resume_after_stop(reference, tmp_path, how):
                  "--resume"]) == 0
     assert _without_wall(out / "runs.csv") == _without_wall(reference / "runs.csv")
     assert _groups(out) == _groups(reference)
+
+
+def test_resume_reads_a_file_from_before_the_detour_column(reference, tmp_path):
+    # the reference sweep's state and its first three rows, written without the detour
+    # column (as before it existed): --resume keeps those rows, with an empty detour, and
+    # flies the other five, which are the reference's to the bit
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / ".sweep-state.json").write_text((reference / ".sweep-state.json").read_text())
+    ref = list(csv.reader(io.StringIO((reference / "runs.csv").read_text())))
+    col = ref[0].index("detour")
+    (out / "runs.csv").write_text("".join(sw._csv_line(r[:col] + r[col + 1:]) for r in ref[:4]))
+    assert main(["sweep", str(TINY), "--out", str(out), "--workers", "1", "--samples", str(SAMPLES),
+                 "--resume"]) == 0
+    got = _without_wall(out / "runs.csv")
+    want = _without_wall(reference / "runs.csv")
+    assert got[0] == want[0] and got[4:] == want[4:]
+    assert [r[col] for r in got[1:4]] == ["", "", ""] and all(r[col] != "" for r in want[1:])
+    assert [r[:col] + r[col + 1:] for r in got[1:4]] == [r[:col] + r[col + 1:] for r in want[1:4]]
+    # each group's detour statistics count the runs that have one: 4 groups, 2 samples
+    assert [g["detour_runs"] for g in _groups(out)] == [1, 1, 1, 2]
+    # any other header is another sweep's
+    (out / "runs.csv").write_text("".join(sw._csv_line(r[:col - 1] + r[col + 1:]) for r in ref[:4]))
+    assert main(["sweep", str(TINY), "--out", str(out), "--workers", "1", "--samples", str(SAMPLES),
+                 "--resume"]) == 2
 
 
 def _groups(out: Path) -> list[dict]:

@@ -1,11 +1,13 @@
 """Formation metrics of a run.
 
 Conventions: |xi_i| is the Euclidean norm of follower i's formation error
-xi_i = p_i - h_i - p_0 [m]; e(t) = max_i |xi_i(t)| is the formation error of the swarm.
+xi_i = p_i - h_i - p_0 [m]; e(t) = max_i |xi_i(t)| is the formation error of the swarm;
+r_i = p_i - p_0 is follower i's position relative to the leader.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -37,6 +39,38 @@ def settling_time(t: np.ndarray, err: np.ndarray, tol: float) -> float:
     return float(t[last + 1])
 
 
+def detours(result: RunResult, until: float) -> np.ndarray:
+    """(N,) each follower's detour [m]: the path it flew relative to the leader beyond the
+    distance it made good towards its slot, from t = 0 to the sample at time ``until``.
+
+    detour_i = integral_0^until |d r_i / dt| dt - (|xi_i(0)| - |xi_i(until)|), with r_i
+    relative to the leader (the leader's own motion is not a detour) and |xi_i(0)| =
+    |r_i(0) - h_i| the straight-line distance from the start to the slot. The path is the
+    polyline through the samples. By the triangle inequality it is at least 0, and 0 for a
+    flight along the straight line towards the slot at any speed profile; a semicircle
+    to the slot gives (pi/2 - 1) times the chord. The made-good term |xi_i(until)| is
+    where the flight stops short of its slot: at most settle_tol for a run cut at its
+    settling time, so a straight flight is 0 and not -settle_tol.
+
+    Sampling: a polyline through samples ds apart along a path of curvature kappa is
+    shorter than the path by about (kappa ds)^2 / 24 of its length (chord against arc,
+    per segment kappa^2 ds^3 / 24), which is the metric's only error on exact samples.
+
+    ``until``: a sample time (the settling time), or inf (or nan) for the whole run;
+    the path runs to the last sample at or before it.
+    """
+    r = result.follower_pos - result.leader_pos[:, None, :]  # (K, N, n)
+    if r.shape[0] == 0:
+        return np.full(r.shape[1], np.nan)
+    end = r.shape[0] - 1
+    if math.isfinite(until):
+        end = max(0, int(np.searchsorted(result.t, until, side="right")) - 1)
+    flown = np.linalg.norm(np.diff(r[: end + 1], axis=0), axis=-1).sum(axis=0)
+    gap0 = np.linalg.norm(r[0] - result.offsets, axis=-1)
+    gap = np.linalg.norm(r[end] - result.offsets, axis=-1)
+    return flown - (gap0 - gap)
+
+
 @dataclass(frozen=True)
 class Metrics:
     settling_time: float  # [s]
@@ -46,6 +80,9 @@ class Metrics:
     rms_error_after_tp: float  # sqrt(mean over [tp, end] and followers of |xi_i|^2) [m]; nan likewise
     energy: float  # (1/N) sum_i integral |u_i|^2 dt [m^2/s]
     final_error: float  # e(t_end) [m]
+    # max over followers of the detour from t = 0 to the settling time (the whole run
+    # where it never settles), :func:`detours` [m]; nan for a summary written without it
+    detour: float = math.nan
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -58,14 +95,17 @@ def compute_metrics(result: RunResult, *, settle_tol: float, tp: float | None, e
     t_from = tp if tp is not None else 0.0
     mask = result.t >= t_from - 1e-12
     empty = not mask.any()  # the run ended (or failed) before T_p: nothing to judge
+    settle = settling_time(result.t, e, settle_tol)
+    per_detour = detours(result, settle)
     return Metrics(
-        settling_time=settling_time(result.t, e, settle_tol),
+        settling_time=settle,
         settle_tol=float(settle_tol),
         tp=None if tp is None else float(tp),
         max_error_after_tp=float("nan") if empty else float(e[mask].max()),
         rms_error_after_tp=float("nan") if empty else float(np.sqrt(np.mean(per[mask] ** 2))),
         energy=float(energy),
         final_error=float(e[-1]),
+        detour=float(per_detour.max()) if per_detour.size else math.nan,
     )
 
 

@@ -9,7 +9,7 @@ read its attributes; what they add after the run (a recording) goes through
 The entry's keys, in the order written::
 
     controller, label                          the spec
-    settling_time ... final_error              Metrics [s, m, m^2/s]
+    settling_time ... final_error, detour      Metrics [s, m, m^2/s]
     design, alpha_flown, c_flown               a "ptf" controller's Algorithm 1 (else absent)
     flown                                      the gains and conditions that fly
     status, t_end, reason, collision           how the run ended
@@ -243,7 +243,7 @@ class RunSummary:
         The spec's kind and label.
     metrics : Metrics
         Settling time [s], settle_tol [m], tp [s], errors after T_p [m], energy [m^2/s],
-        final error [m].
+        final error [m], detour [m].
     design : PTFDesign or None
         Algorithm 1 of a "ptf" controller (None for the other kinds).
     alpha_flown, c_flown : float or None
@@ -384,13 +384,15 @@ class RunSummary:
 
         JSON holds null for a number that was not finite: a settling time never reached
         comes back inf, an error after T_p or an energy nan. ``flown`` and
-        ``feasibility`` come back as they were written.
+        ``feasibility`` come back as they were written. An entry written before the
+        detour was measured (no ``detour`` key) comes back with a nan detour.
         """
         metrics = Metrics(settling_time=_finite_or(d["settling_time"], math.inf), settle_tol=float(d["settle_tol"]),
                           tp=None if d["tp"] is None else float(d["tp"]),
                           max_error_after_tp=_finite_or(d["max_error_after_tp"], math.nan),
                           rms_error_after_tp=_finite_or(d["rms_error_after_tp"], math.nan),
-                          energy=_finite_or(d["energy"], math.nan), final_error=_finite_or(d["final_error"], math.nan))
+                          energy=_finite_or(d["energy"], math.nan), final_error=_finite_or(d["final_error"], math.nan),
+                          detour=_finite_or(d.get("detour"), math.nan))
         design = None
         if d.get("design") is not None:
             fields = {("lambda_" if k == "lambda" else k): v for k, v in d["design"].items()}

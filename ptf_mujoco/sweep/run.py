@@ -52,9 +52,14 @@ OUTPUTS = ("runs.csv", "sweep.json", "settling.png", "start_vs_settling.png", "w
 #: runs.csv columns before the start positions p{i}_x, p{i}_y, p{i}_z.
 COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "sensing", "sensing_noise", "sensing_latency",
            "sensing_rate", "status", "reason", "settling_time",
-           "settled_by_tp", "max_error_after_tp", "rms_error_after_tp", "min_separation", "min_hull_separation",
+           "settled_by_tp", "max_error_after_tp", "rms_error_after_tp", "detour", "min_separation",
+           "min_hull_separation",
            "feasible", "predicted_settling", "min_feasible_tp", "energy", "rotor_energy", "saturation_fraction",
            "wall_s")
+#: Result columns added after runs.csv was first written. --resume reads a file from
+#: before them (its header is this one without them) with these cells empty; those runs
+#: are not flown again, so their group statistics of these columns count fewer runs.
+ADDED_COLUMNS = ("detour",)
 #: Columns that identify a run (the rest are its results).
 KEY_COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "sensing")
 _STATUS = COLUMNS.index("status")
@@ -123,6 +128,7 @@ def row_from_summary(plan: Plan, sample: int, g: Group, s: RunSummary | None, wa
         "sensing_rate": g.sensing_rate, "status": status, "reason": reason, "settling_time": settling,
         "settled_by_tp": settled, "max_error_after_tp": None if metrics is None else metrics.max_error_after_tp,
         "rms_error_after_tp": None if metrics is None else metrics.rms_error_after_tp,
+        "detour": None if metrics is None else metrics.detour,
         "min_separation": None if v is None else v.min_separation,
         "min_hull_separation": None if v is None else v.min_hull_separation,
         "feasible": None if s is None else s.feasible,
@@ -397,16 +403,26 @@ def _write_text_atomic(path: Path, text: str) -> None:
 
 
 def read_rows(path: Path, header: list[str]) -> list[list[str]]:
-    """Complete rows of a runs.csv (a torn last line, from a killed sweep, is dropped)."""
+    """Complete rows of a runs.csv, laid out as ``header`` (a torn last line, from a killed sweep, is dropped).
+
+    A file written before some of :data:`ADDED_COLUMNS` existed (its header is ``header``
+    without them, in the same order) is read with those cells empty; any other header is
+    another sweep's.
+    """
     text = path.read_text(encoding="utf-8")
     if not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # the last line was being written
     rows = list(csv.reader(io.StringIO(text)))
     if not rows:
         return []
-    if rows[0] != header:
+    old = rows[0]
+    if old != header and [c for c in header if c in old or c not in ADDED_COLUMNS] != old:
         raise ScenarioError(path, "--resume", "its columns are not this sweep's", "use --force to start over")
-    return [r for r in rows[1:] if len(r) == len(header)]
+    complete = [r for r in rows[1:] if len(r) == len(old)]
+    if old == header:
+        return complete
+    at = [old.index(c) if c in old else None for c in header]
+    return [[r[i] if i is not None else "" for i in at] for r in complete]
 
 
 def _prepare(out: Path, force: bool, resume: bool) -> None:

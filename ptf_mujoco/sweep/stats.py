@@ -79,6 +79,10 @@ def group_stats(rows: list[dict], settle_tol: float | None = None) -> dict:
         "feasible": feasible,
         "feasible_but_missed": missed,
         "error_within_tol": within,
+        # max over followers of the path flown relative to the leader beyond the distance made
+        # good towards the slot, up to settling [m] (metrics.detours); only the runs that have one
+        "detour": quantiles(_column(rows, "detour")),
+        "detour_runs": len(_column(rows, "detour")),
         "energy": quantiles(_column(rows, "energy")),  # (1/N) sum_i integral |u_i|^2 dt [m^2/s]
         "rotor_energy": quantiles(_column(rows, "rotor_energy")),  # [J] per follower
         "saturation_fraction": quantiles(_column(rows, "saturation_fraction")),
@@ -163,16 +167,19 @@ def _pct(x: float | None) -> str:
 
 def markdown_table(sweep: Sweep, stats: list[dict]) -> str:
     lines = ["| group | runs | settled by T_p (95 % CI) | settling p50 / p90 / max [s] | "
-             "max error after T_p p50 / p99 / max [m] | collisions | called feasible | feasible but missed | "
-             "command energy p50 [m^2/s] | rotor energy p50 [J/vehicle] | saturated p50 [%] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "max error after T_p p50 / p99 / max [m] | detour p50 / max [m] | collisions | called feasible | "
+             "feasible but missed | command energy p50 [m^2/s] | rotor energy p50 [J/vehicle] | saturated p50 [%] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for g, s in zip(sweep.plan.groups, stats):
         f = s["settled_by_tp_fraction"]
         frac = "-" if f["value"] is None else f"{f['value']:.2f} ({f['low']:.2f}-{f['high']:.2f})"
         st = s["settling_time"]
         sett = " / ".join(fmt(math.inf if st[k] == "inf" else st[k], ".2f") for k in ("p50", "p90", "max"))
         err = " / ".join(fmt(s["max_error_after_tp"][k], ".3f") for k in ("p50", "p99", "max"))
-        lines.append(f"| {g.label(sweep.varied)} | {s['runs']} | {frac} | {sett} | {err} | {s['collisions']} | "
+        det = " / ".join(fmt(s["detour"][k], ".2f") for k in ("p50", "max"))
+        if 0 < s["detour_runs"] < s["runs"]:  # rows resumed from a file without the column, or not finite
+            det += f" ({s['detour_runs']} runs)"
+        lines.append(f"| {g.label(sweep.varied)} | {s['runs']} | {frac} | {sett} | {err} | {det} | {s['collisions']} | "
                      f"{s['feasible']} | {s['feasible_but_missed']} | "
                      f"{fmt(s['energy']['p50'], '.1f')} | {fmt(s['rotor_energy']['p50'], '.0f')} | "
                      f"{_pct(s['saturation_fraction']['p50'])} |")
