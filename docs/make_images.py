@@ -6,6 +6,9 @@
     python docs/make_images.py --sensing-sweep [DIR]  # also the plot and table of a finished
         # `ptf-mujoco sweep scenarios/sweeps/hexagon_sensing.toml` (DIR: its output folder,
         # default out/sweeps/hexagon_sensing)
+    python docs/make_images.py --only --settling-vs-tp [LABEL=]DIR [[LABEL=]DIR ...]
+        # settling time against T_p and against the start's distance from finished sweeps'
+        # output folders (runs.csv, sweep.json); folders given the same LABEL are one series
 
 The screenshot runs the Rerun viewer headless (``rerun --headless``, driven through
 ``rerun.experimental.ViewerClient``); it needs a Vulkan driver, on a machine without a
@@ -286,6 +289,170 @@ def _sensing_sweep(folder: Path = SENSING_SWEEP_OUT) -> Path:
     return out
 
 
+def _sweep_slots(folder: Path, summary: dict) -> np.ndarray:
+    """(N, n) the formation slots at t = 0 of a finished sweep: its base's leader position plus
+    offsets, from its sweep file (:func:`ptf_mujoco.sweep.plan.load_sweep`)."""
+    from ptf_mujoco.sweep.plan import load_sweep
+
+    path = Path(summary["sweep_file"])
+    if not path.is_file():
+        raise SystemExit(f"{folder / 'sweep.json'}: its sweep file {path} is gone (the slots come from it)")
+    sweep = load_sweep(path, samples=1)
+    if sweep.base_sha256 != summary["base_sha256"]:
+        print(f"note: {folder}: the base {sweep.base} changed since the sweep flew; its slots are today's")
+    return np.asarray(sweep.slots, dtype=float)  # the base's leader position plus its offsets
+
+
+def sweep_settling(folder: Path) -> tuple[dict, list[dict]]:
+    """A finished sweep's runs for :func:`settling_vs_tp`: its sweep.json, and per run of
+    runs.csv a dict of its key columns (str), ``tp`` [s], ``settling`` [s] (inf where it never
+    settled or the run failed) and ``start_distance`` [m], the largest over followers of the
+    start's distance from its slot relative to the leader, |p_i(0) - p_0(0) - h_i|."""
+    import csv
+    import json
+
+    folder = Path(folder)
+    for name in ("runs.csv", "sweep.json"):
+        if not (folder / name).is_file():
+            raise SystemExit(f"{folder / name}: not found; is {folder} a finished sweep's output folder?")
+    summary = json.loads((folder / "sweep.json").read_text(encoding="utf-8"))
+    slots = _sweep_slots(folder, summary)
+    rows = list(csv.DictReader((folder / "runs.csv").open(encoding="utf-8", newline="")))
+    axes = "xyz"[: slots.shape[1]]
+    cols = [[f"p{i + 1}_{a}" for a in axes] for i in range(slots.shape[0])]
+    out = []
+    for r in rows:
+        if None in r.values() or None in r:  # a torn last line (a sweep still flying or killed)
+            continue
+        start = np.array([[float(r[c]) for c in follower] for follower in cols])
+        settle = r["settling_time"]
+        settling = np.inf if r["status"] != "ok" or settle in ("", "inf", "nan") else float(settle)
+        out.append({**{k: r[k] for k in ("graph", "controller", "seed", "faults", "sensing")}, "tp": float(r["tp"]),
+                    "settling": settling,
+                    "start_distance": float(np.linalg.norm(start - slots, axis=1).max())})
+    return summary, out
+
+
+def _series(folders) -> dict[str, list[dict]]:
+    """The runs of every series: ``folders`` holds paths or (label, path) pairs; a folder's
+    runs are one series per value of the columns it varies besides T_p (controller, graph,
+    seed, faults, sensing), named by the label (default the folder's name) and those values."""
+    series: dict[str, list[dict]] = {}
+    for item in folders:
+        label, folder = (item if isinstance(item, tuple) else (Path(item).name, item))
+        _, runs = sweep_settling(Path(folder))
+        varying = [k for k in ("controller", "graph", "seed", "faults", "sensing") if len({r[k] for r in runs}) > 1]
+        for r in runs:
+            name = " ".join([label] + [r[k] for k in varying])
+            series.setdefault(name, []).append(r)
+    return series
+
+
+def _nearest_rank(values: np.ndarray, q: float) -> float:
+    """The q-th percentile by nearest rank (ptf_mujoco.sweep.stats.quantiles' rule): inf stays inf."""
+    v = np.sort(values)
+    return float(v[max(0, int(np.ceil(q / 100.0 * v.size)) - 1)])
+
+
+def settling_vs_tp(folders, out: Path | None = None) -> Path:
+    """Two panels from finished sweeps' output folders (runs.csv, sweep.json): the settling
+    time against T_p, per series its p10 / p50 / p90 over the starts (nearest rank, the runs
+    that never settled or failed counting as infinite) as a band and bars over the runs
+    themselves, with the line settling = T_p; and the settling time against the start's
+    distance from its slot (the largest over followers, relative to the leader). Runs that
+    never settled or failed sit on a dotted line at the top of both.
+
+    Parameters
+    ----------
+    folders : sequence of path or (label, path)
+        Sweep output folders. Folders with the same label make one series (e.g. one
+        variant flown at different T_p in several sweeps); the default label is the
+        folder's name.
+    out : path, optional
+        The PNG; default docs/img/settling_vs_tp.png.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    series = _series(folders)
+    tps = sorted({r["tp"] for runs in series.values() for r in runs})
+    finite = [r["settling"] for runs in series.values() for r in runs if np.isfinite(r["settling"])]
+    cap = 1.08 * max(finite + tps)
+    gap = min(np.diff(tps)) if len(tps) > 1 else 1.0
+    width = 0.6 * gap / max(1, len(series))  # a series' share of the gap between T_p
+    colours = plt.cm.tab10(np.arange(len(series)) % 10)
+    markers = "osD^vP*X"
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13.0, 5.0))
+    rng = np.random.default_rng(0)  # the jitter of the runs' dots: the same picture every time
+    at = {tp: [name for name, runs in series.items() if any(r["tp"] == tp for r in runs)] for tp in tps}
+    for (name, runs), colour in zip(series.items(), colours):
+        xs, bands = [], []
+        for tp in sorted({r["tp"] for r in runs}):
+            shift = (at[tp].index(name) - (len(at[tp]) - 1) / 2) * width  # side by side where they share T_p
+            v = np.array([r["settling"] for r in runs if r["tp"] == tp])
+            q = [min(_nearest_rank(v, p), cap) for p in (10, 50, 90)]
+            xs.append(tp + shift)
+            bands.append(q)
+            y = np.minimum(v, cap)
+            ax.scatter(tp + shift + rng.uniform(-0.3, 0.3, v.size) * width, y, s=5, color=colour, alpha=0.25,
+                       lw=0)
+            never = int(np.isinf(v).sum())
+            if never:
+                ax.annotate(f"{never}", (tp + shift, cap), textcoords="offset points", xytext=(0, 3), ha="center",
+                            fontsize=7, color=colour)
+        b = np.array(bands)
+        n = " / ".join(f"{sum(r['tp'] == tp for r in runs)}" for tp in sorted({r["tp"] for r in runs}))
+        ax.fill_between(xs, b[:, 0], b[:, 2], color=colour, alpha=0.15, lw=0)
+        ax.errorbar(xs, b[:, 1], yerr=[b[:, 1] - b[:, 0], b[:, 2] - b[:, 1]], fmt="o-", color=colour, capsize=4,
+                    ms=5, label=f"{name} ({n} runs)")
+        for tp, mk in zip(tps, markers * len(tps)):
+            pts = [r for r in runs if r["tp"] == tp]
+            if pts:
+                bx.scatter([r["start_distance"] for r in pts], [min(r["settling"], cap) for r in pts], s=12,
+                           marker=mk, color=colour, alpha=0.55, lw=0)
+    line = np.array([tps[0] - 0.5 * gap, tps[-1] + 0.5 * gap])
+    ax.plot(line, line, "k--", lw=1.0, label="settling = T_p")
+    never = any(np.isinf(r["settling"]) for runs in series.values() for r in runs)
+    for a in (ax, bx):
+        if never:
+            a.axhline(cap, color="0.6", lw=0.8, ls=":")
+            a.text(0.0, cap, " never / failed", va="bottom", fontsize=7, color="0.4",
+                   transform=a.get_yaxis_transform())
+        a.set_ylim(0.0, cap * 1.06)
+        a.set_ylabel("settling time [s]")
+        a.grid(True, alpha=0.3)
+    ax.set_xticks(tps, [f"{t:g}" for t in tps])
+    ax.set_xlim(*line)
+    ax.set_xlabel("T_p [s]")
+    ax.set_title("settling time against T_p: p10 / p50 / p90 over the starts (band and bars), every run (dots)",
+                 fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    for tp, mk in zip(tps, markers * len(tps)):
+        bx.axhline(tp, color="0.5", lw=0.6, ls="--")
+        bx.scatter([], [], marker=mk, color="0.3", s=14, label=f"T_p = {tp:g} s (dashed)")
+    for (name, _), colour in zip(series.items(), colours):
+        bx.scatter([], [], marker="s", color=colour, s=14, label=name)
+    bx.set_xlabel("start's distance from its slot relative to the leader, max over followers [m]")
+    bx.set_title("settling time against the start's distance", fontsize=9)
+    bx.legend(fontsize=7, loc="lower right", ncol=2)
+    fig.tight_layout()
+    out = IMG / "settling_vs_tp.png" if out is None else Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _folder_arg(text: str) -> tuple[str, Path] | Path:
+    """``DIR`` or ``LABEL=DIR`` (a DIR that exists is taken whole)."""
+    if Path(text).is_dir() or "=" not in text:
+        return Path(text)
+    label, folder = text.split("=", 1)
+    return label, Path(folder)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rerun", action="store_true", help="also take the viewer screenshot")
@@ -295,7 +462,11 @@ def main() -> None:
     parser.add_argument("--sensing-sweep", nargs="?", const=str(SENSING_SWEEP_OUT), default=None, metavar="DIR",
                         help="also the plot and table of a finished hexagon_sensing sweep "
                              f"(its output folder; default {SENSING_SWEEP_OUT.relative_to(ROOT)})")
-    parser.add_argument("--only", action="store_true", help="skip the pages (with --sensing-sweep: no flights)")
+    parser.add_argument("--settling-vs-tp", nargs="+", type=_folder_arg, default=None, metavar="[LABEL=]DIR",
+                        help="also settling time against T_p and against the start's distance, from finished "
+                             "sweeps' output folders (the same LABEL: one series)")
+    parser.add_argument("--only", action="store_true", help="skip the pages (with --sensing-sweep or "
+                                                            "--settling-vs-tp: no flights)")
     args = parser.parse_args()
     IMG.mkdir(parents=True, exist_ok=True)
     for name in () if args.only else ("hexagon_case1", "hexagon_paper_gains"):
@@ -309,6 +480,8 @@ def main() -> None:
         print(sensing_sweep_table(Path(args.sensing_sweep)))
         print()
         print(sensing_sweep_grid(Path(args.sensing_sweep)))
+    if args.settling_vs_tp:
+        print("wrote", settling_vs_tp(args.settling_vs_tp))
 
 
 if __name__ == "__main__":
