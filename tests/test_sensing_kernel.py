@@ -110,26 +110,45 @@ def test_a_sensed_run_across_plan_tables_and_with_loss_gives_the_same_bits(monke
     _same(fast, slow)
 
 
-def test_the_constant_velocity_filter_stays_on_the_python_path(monkeypatch):
+@no_jit
+@pytest.mark.parametrize("preset", ["mocap", "rtk"])
+def test_a_constant_velocity_run_flies_compiled_and_gives_the_python_runs_bits(preset, monkeypatch):
+    # the sensor without an accelerometer (imu_noise absent): each vehicle's filter is the
+    # constant-velocity model of its fixes (estimator_for), compiled as the aided one is
+    sc = _scenario(dataclasses.replace(PRESETS[preset], imu_noise=None), duration=2.5)
+    fast, slow, taken, loc = _both(sc, monkeypatch)
+    assert taken == [True] and not loc.aided
+    _same(fast, slow)
+    # every fix but the one still in flight at the end delivered, one sample per vehicle
+    assert loc.samples == 7 * int(round(2.5 * PRESETS[preset].rate))
+
+
+@no_jit
+def test_a_constant_velocity_run_with_loss_across_plan_tables_gives_the_same_bits(monkeypatch):
+    # as the aided run above: a hand-back at the plan table's end, 30 % of the fixes lost
+    sc = _scenario(dataclasses.replace(PRESETS["rtk"], loss=0.3, rate=50.0, latency=0.03, imu_noise=None),
+                   duration=2.3)
     from ptf_mujoco.flight import flight_kernel
-    from ptf_mujoco.flight.sensing_kernel import compiled_localisation
 
-    sc = _scenario(dataclasses.replace(PRESETS["rtk"], imu_noise=None), duration=0.3)
-    assert compiled_localisation(sc, 10) is None
-    calls = []
-    real = flight_kernel.segments_for
-    monkeypatch.setattr(flight_kernel, "segments_for", lambda *a, **k: calls.append(real(*a, **k)) or calls[-1])
-    run = run_controller(sc, sc.controllers[0], make_plant(sc))
-    assert calls == [None] and run.summary_record.status == "ok"
+    plant = make_plant(sc)
+    plant.REFERENCE_BLOCK = 1024
+    seen = record_segment_exits(monkeypatch)
+    fast = run_controller(sc, sc.controllers[0], plant)
+    monkeypatch.setattr(flight_kernel, "segments_for", lambda *a, **k: None)
+    slow = run_controller(sc, sc.controllers[0], plant)
+    assert flight_kernel.TABLE in seen
+    _same(fast, slow)
 
 
+@pytest.mark.parametrize("aided", [True, False], ids=["inertial", "constant-velocity"])
 @pytest.mark.parametrize("preset", ["mocap", "rtk", "uwb"])
-def test_the_compiled_localisation_gives_the_python_ones_estimates_bit_for_bit(preset):
+def test_the_compiled_localisation_gives_the_python_ones_estimates_bit_for_bit(preset, aided):
     # driven by hand with states of a vehicle swarm accelerating (not a run): every
     # period's estimates the same to the bit, and the same samples delivered
     from ptf_mujoco.flight.sensing_kernel import CompiledLocalisation
 
-    sc = _scenario(dataclasses.replace(PRESETS[preset], loss=0.2), duration=1.5)
+    spec = dataclasses.replace(PRESETS[preset], loss=0.2)
+    sc = _scenario(spec if aided else dataclasses.replace(spec, imu_noise=None), duration=1.5)
     n_periods = 151
     py, cc = Localisation(sc), CompiledLocalisation(sc, n_periods)
     rng = np.random.default_rng(7)

@@ -8,7 +8,7 @@ one call, as long as nothing needs Python:
 
 1. the command of the two-layer realisation (``command_kernel.reference_command_into``)
    from the plant's positions and velocities (p_bar = p - h, the leader's p0 and v0), or,
-   under a ``[sensing]`` sensor with inertial aiding, from their estimates
+   under a ``[sensing]`` sensor, from their estimates
    (:func:`~ptf_mujoco.flight.sensing_kernel.localise_into`, the compiled twin of
    :class:`~ptf_mujoco.flight.sensing.Localisation`, on the state the run loop's own
    periods use too);
@@ -278,9 +278,9 @@ def segments_for(scenario, flown, plant, *, stride: int, leader_acc: bool, n_ste
     The compiled segments cover a plant that has compiled law periods (the run loop
     asks ``plant.compiled_periods`` first: the MuJoCo plant) on its compiled law period
     (no wind), the compiled command of the two-layer realisation, no faults, no leader
-    acceleration feed-forward, a sample every law period, and ideal sensing or a sensor
-    with inertial aiding (``imu_noise``: :mod:`ptf_mujoco.flight.sensing_kernel`; the
-    constant-velocity estimators without it run in Python).
+    acceleration feed-forward, a sample every law period, and ideal sensing or any sensor
+    (:mod:`ptf_mujoco.flight.sensing_kernel`: the inertially aided estimators, or the
+    constant-velocity ones without ``imu_noise``).
     """
     if flown.kernel is None or leader_acc or stride != 1 or scenario.faults.any:
         return None
@@ -292,7 +292,7 @@ def segments_for(scenario, flown, plant, *, stride: int, leader_acc: bool, n_ste
         if law_period(scenario) != plant.dt:
             return None
         localisation = compiled_localisation(scenario, n_steps + 1)
-        if localisation is None:  # the constant-velocity estimators run in Python
+        if localisation is None:  # a sensor the compiled localisation does not cover
             return None
     if plant.wind is not None or not getattr(plant, "fused_period", False) or plant.period_kernel() is None:
         return None
