@@ -39,9 +39,10 @@ from ptf_mujoco.flight.summary import (
 from ptf_mujoco.plant.kinematic import KinematicPlant, VehicleLimits, VehicleReport
 
 # --------------------------------------------------------------------------- the reference entries
-#: Keys of the runner's entry, in the order summary.json has them (before the change).
+#: Keys of the runner's entry, in the order summary.json has them (before the change; the
+#: metrics' detour, added since, after final_error).
 KINEMATIC_KEYS = ["controller", "label", "settling_time", "settle_tol", "tp", "max_error_after_tp",
-                  "rms_error_after_tp", "energy", "final_error", "design", "alpha_flown", "c_flown", "flown",
+                  "rms_error_after_tp", "energy", "final_error", "detour", "design", "alpha_flown", "c_flown", "flown",
                   "status", "t_end"]
 MUJOCO_KEYS = KINEMATIC_KEYS + ["feasibility", "feasible", "min_separation", "min_hull_separation",
                                 "min_hull_separation_exact", "min_hull_pair", "min_hull_time", "saturation_fraction",
@@ -206,7 +207,7 @@ def test_a_failed_run_has_its_collision_and_its_types():
     assert rec.collision.vehicles == ("follower3", "follower4") and rec.t_end == 0.4
     assert rec.collision.t == pytest.approx(0.39, abs=1e-9)
     entry = rec.to_dict()
-    assert list(entry)[13:17] == ["status", "t_end", "reason", "collision"]
+    assert list(entry)[14:18] == ["status", "t_end", "reason", "collision"]
     assert entry["collision"] == {"vehicles": ["follower3", "follower4"], "t": rec.collision.t}
     assert entry["min_hull_separation"] == -0.006114228954200772  # the reference: 6 mm of penetration
 
