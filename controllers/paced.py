@@ -21,8 +21,17 @@ the formation is, the time law when the vehicles arrive. What holds for what fli
 references stay within the law's band of the leader (they start there; Theorem 1 with
 Algorithm 1's gains for T_r <= T_a), so the planned references reach the formation by T_a
 from any start; the vehicles track q_i with the tracking layer's lag, which the verdict
-previews. The feed-forward is q_i's mean velocity over each law period: the time law's and
-the references', not the derivative of a measured state.
+previews. The feed-forward is q_i's mean velocity over each law period: the references' and
+the time law's, the latter taken ``lead`` ahead (1 / omega_v, the velocity loop's lag at
+its bandwidth; the vehicles' velocities follow their commands 0.15-0.24 s late in the
+flights, though the linear b = 1 loop's first moment is zero), never the derivative of a
+measured state. T_a grows where the paths would ask for more than a share of the vehicles'
+speed, climb rate or tilt acceleration relative to the leader (:func:`path_peaks`).
+
+The collision filter takes each follower's half of a pair's barrier relative to the pair's
+planned velocities (``SafetyFilter``'s ``anchor``: v_0 plus each one's time-law velocity,
+which every follower knows), not the leader's: the halves still add up to the pair's
+condition, and pairs whose plans keep it are left alone.
 
 Deconfliction (:func:`plan_via_points`). With the references at the leader, every
 vehicle's planned position relative to the leader is (1 - s) a_k + s h_k + 4 s (1 - s) c_k
@@ -58,6 +67,30 @@ def min_jerk(tau) -> tuple[np.ndarray, np.ndarray]:
     s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
     ds = 30.0 * x * x * (1.0 - x) * (1.0 - x)
     return s, ds
+
+
+def min_jerk_accel(tau) -> np.ndarray:
+    """d^2 s / dtau^2 of the minimum-jerk time law, tau clipped to [0, 1]."""
+    x = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
+    return 60.0 * x * (1.0 + x * (-3.0 + 2.0 * x))
+
+
+def path_peaks(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, bumps: np.ndarray,
+               samples: int = PLAN_SAMPLES) -> tuple[float, float, float]:
+    """The paced paths' largest horizontal speed, vertical speed and horizontal acceleration
+    relative to the leader, ([m/s], [m/s], [m/s^2]): they scale as 1 / T_a, 1 / T_a and 1 / T_a^2.
+
+    The acceleration of (1 - s) a + s h + 4 s (1 - s) c is
+    s'' (h - a + 4 (1 - 2 s) c) - 8 s'^2 c (time derivatives).
+    """
+    s, pos, vel = relative_paths(t_arrive, rel_starts, slots, bumps, samples)
+    tau = np.linspace(0.0, 1.0, samples)
+    sdd = (min_jerk_accel(tau) / t_arrive**2)[:, None, None]
+    sd = (min_jerk(tau)[1] / t_arrive)[:, None, None]
+    s3 = s[:, None, None]
+    acc = sdd * (slots - rel_starts + 4.0 * (1.0 - 2.0 * s3) * bumps) - 8.0 * sd * sd * bumps
+    return (float(np.hypot(vel[..., 0], vel[..., 1]).max()), float(np.abs(vel[..., 2]).max()),
+            float(np.hypot(acc[..., 0], acc[..., 1]).max()))
 
 
 def relative_paths(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, bumps: np.ndarray,
@@ -199,9 +232,18 @@ class PacedTracking(ReferenceTracking):
         #: the vehicles start at rest whatever its plan says, so the flight and the verdict's
         #: preview (whose leader flies its plan from the start) would plan differently.
         self.speed_limit = None
+        #: ... the largest vertical speed [m/s] and horizontal acceleration [m/s^2] likewise.
+        self.vspeed_limit = None
+        self.accel_limit = None
+        #: How far ahead the time law's velocity is fed forward [s]: the velocity loop's lag
+        #: (the first moment of its step response, ``VehicleEnvelope.velocity_lag``); 0: none.
+        self.lead = 0.0
         self.offsets = np.asarray(offsets, dtype=float)
         self.distance = None if distance is None else float(distance)
         self.metric = np.asarray(metric, dtype=float)
+        #: The time law's velocity over the last period, relative to the leader (N, n) [m/s]:
+        #: what every follower knows of every other's plan (the collision filter's anchors).
+        self.pace_velocity = None
         self.start = None
         self.bumps = None
         #: What the planner found at the start (updated in place at the first call).
@@ -226,27 +268,33 @@ class PacedTracking(ReferenceTracking):
         plan3 = self.distance is not None and dim == 3
         rel = np.vstack([np.zeros(dim), self.lead_offset + self.offsets])  # row 0: the leader
         slots = np.vstack([np.zeros(dim), self.offsets])
+        limits = (self.speed_limit, self.vspeed_limit, self.accel_limit)
         for _ in range(4):
             if plan3:
                 bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
                 self.bumps = bumps[1:]
-            if self.speed_limit is None or dim != 3:
+            if dim != 3 or all(x is None for x in limits):
                 break
-            _, _, vel = relative_paths(self.t_arrive, rel, slots, np.vstack([np.zeros(dim), self.bumps]))
-            v = float(np.hypot(vel[..., 0], vel[..., 1]).max())
-            if v <= self.speed_limit:
+            peaks = path_peaks(self.t_arrive, rel, slots, np.vstack([np.zeros(dim), self.bumps]))
+            # speeds scale as 1 / T_a, the acceleration as 1 / T_a^2
+            stretch = max([1.0] + [(p / lim) ** (1.0 / e) for p, lim, e in zip(peaks, limits, (1, 1, 2))
+                                   if lim is not None])
+            if stretch <= 1.0 + 1e-12:
                 break
-            self.t_arrive *= v / self.speed_limit  # the relative paths' speed scales as 1 / T_a
-        self.plan.update(t_arrive=self.t_arrive, t_pace=self.t_pace,
+            self.t_arrive *= stretch
+        self.plan.update(t_arrive=self.t_arrive, t_pace=self.t_pace, lead=self.lead,
                          deconfliction="via_points" if plan3 else "none",
                          planning_distance=self.distance, conflicts=[list(c) for c in conflicts],
                          conflicts_left=left, max_via_point=float(np.linalg.norm(self.bumps, axis=1).max()))
 
+    def time_law(self, t: float) -> np.ndarray:
+        """(1 - s) d_i + 4 s (1 - s) c_i: what the time law adds to the references at t (N, n) [m]."""
+        s, _ = min_jerk(t / self.t_arrive)
+        return (1.0 - s) * self.lead_offset + (4.0 * s * (1.0 - s)) * self.bumps
+
     def planned(self, t: float, r: np.ndarray | None = None) -> np.ndarray:
         """q_i(t) = r_i + (1 - s) d_i + 4 s (1 - s) c_i, the planned references (N, n) [m]."""
-        r = self.r if r is None else r
-        s, _ = min_jerk(t / self.t_arrive)
-        return r + (1.0 - s) * self.lead_offset + (4.0 * s * (1.0 - s)) * self.bumps
+        return (self.r if r is None else r) + self.time_law(t)
 
     def __call__(self, t: float, dt: float, p_bar: np.ndarray, p0: np.ndarray, law=None, bridge=None,
                  v0: np.ndarray | None = None) -> np.ndarray:
@@ -256,7 +304,12 @@ class PacedTracking(ReferenceTracking):
         if self.bumps is None:
             self._plan(np.asarray(p0, dtype=float))
         p0 = self.leader_estimate(dt, p0)
-        q0 = self.planned(t)
-        correction = braking_gain(q0 - p_bar, self.track_gain, self.brake_accel)
+        correction = braking_gain(self.planned(t) - p_bar, self.track_gain, self.brake_accel)
+        r = self.r.copy()  # advance() moves the references in place
         self.advance(t, dt, p0, law, bridge)
-        return (self.planned(t + dt) - q0) / dt + correction
+        # the time law's velocity ``lead`` ahead: the velocity loop answers a smooth command
+        # that much late (the first moment of its step response), so the vehicles are on
+        # q_i, not behind it, when the time law ends
+        lead = self.lead
+        self.pace_velocity = (self.time_law(t + dt + lead) - self.time_law(t + lead)) / dt
+        return (self.r - r) / dt + self.pace_velocity + correction

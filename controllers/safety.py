@@ -130,6 +130,36 @@ def recommended_kappa(bandwidth: float) -> float:
     return 0.4 * bandwidth
 
 
+#: kappa / omega_v of a filter anchored at the pair's planned velocities (see
+#: :func:`recommended_plan_kappa`).
+PLAN_KAPPA_RATIO = 1.0
+
+
+def recommended_plan_kappa(bandwidth: float) -> float:
+    """kappa = omega_v for a filter whose rows are anchored at the pair's planned velocities.
+
+    With planned anchors (``SafetyFilter.__call__``'s ``anchor``, the paced references'
+    time law) a pair that flies its plan is braked only where the plan itself closes faster
+    than the barrier allows; :func:`recommended_kappa`'s 0.4 omega_v, sized for a 12 m/s
+    head-on closing that nobody planned, then brakes most planned crossings. At kappa =
+    omega_v the barrier's e-folding time is the velocity loop's time constant: it brakes no
+    faster than the vehicle follows. On 60 envelope starts of a tuning seed (2) at T_p = 4 s,
+    paced, on the hexagon's X2 (omega_v = 7.4 rad/s at setpoint weight 1), the flights settled
+    by T_p 85 % at 0.4 omega_v, 98 % at 0.68 and at 1.08 omega_v, 100 % at 1.62 omega_v, with
+    the smallest hull gap 0.12-0.13 m at every rate and no contact. Unplanned flights must keep
+    :func:`recommended_kappa`: the two-layer realisation collided in 13 of the same 60 starts
+    at 1.08 omega_v.
+
+    Parameters
+    ----------
+    bandwidth : float
+        Bandwidth omega_v of the velocity loop [rad/s].
+    """
+    if not bandwidth > 0:
+        raise ValueError(f"bandwidth = {bandwidth:g} must be > 0 rad/s")
+    return PLAN_KAPPA_RATIO * bandwidth
+
+
 def recommended_distance(
     bandwidth: float,
     *,
@@ -451,7 +481,8 @@ class SafetyFilter:
         self._poly = np.zeros((n, k, 3))
 
     # ------------------------------------------------------------------ the filter
-    def __call__(self, p: np.ndarray, v_nom: np.ndarray, v0: np.ndarray) -> np.ndarray:
+    def __call__(self, p: np.ndarray, v_nom: np.ndarray, v0: np.ndarray,
+                 anchor: np.ndarray | None = None) -> np.ndarray:
         """Filtered commands.
 
         Parameters
@@ -462,6 +493,14 @@ class SafetyFilter:
             Followers' nominal velocity commands [m/s].
         v0 : (3,) ndarray
             Leader's measured velocity [m/s].
+        anchor : (N, 3) ndarray, optional
+            The followers' anchor velocities [m/s]. Follower i takes its half of the pair
+            (i, j) relative to (a_i + a_j) / 2 instead of v0:
+            r_ij^T W (v_i - (a_i + a_j) / 2) >= -(kappa / 4) h_ij. Both followers of a
+            pair that use the same two anchors still add up to the pair's full condition,
+            and a pair that flies at its anchors is left alone whenever the anchors
+            themselves keep the pair's condition (docs/safety.md). None: every anchor is
+            v0 (the leader rows always are).
 
         Returns
         -------
@@ -477,7 +516,7 @@ class SafetyFilter:
             self.report = SafetyReport(0, self._none, 0, 0, self._none, np.empty((0, 1)))
             return v_nom.copy()
         if self._kernel is not None:
-            return self._call_kernel(p, v_nom, v0)
+            return self._call_kernel(p, v_nom, v0, anchor)
         r = p[1:, None] - p  # r_ij = p_i - p_j, (N, N+1, 3)
         rw = r * self._w if self._scaled else r  # W r_ij
         d2 = np.einsum("ijk,ijk->ij", r, rw)  # ||S r_ij||^2
@@ -486,16 +525,31 @@ class SafetyFilter:
         if e2.max() > self._range2:
             np.putmask(h, e2 > self._range2, _INF)
         # half the margin of row (i, j): r_ij^T W (v_i - v0) + (c_j / 2) h_ij >= 0
-        q = np.matmul(rw, (v_nom - v0)[:, :, None])[..., 0]
+        if anchor is None:
+            pair = None
+            q = np.matmul(rw, (v_nom - v0)[:, :, None])[..., 0]
+        else:  # ... with v0 replaced by the row's anchor
+            pair = self.pair_anchors(np.asarray(anchor, dtype=float), v0)
+            q = np.einsum("ijk,ijk->ij", rw, v_nom[:, None] - pair)
         q += self._c_half * h
         sq = (v_nom * v_nom) @ self._speed_m
         if q.min() >= 0.0 and sq.max() <= 1.0:
             self.report = SafetyReport(0, self._none, 0, 0, self._none, h)
             return v_nom.copy()
         todo = (q.min(axis=1) < 0.0) | (sq.max(axis=1) > 1.0)
-        return self._solve(r, rw, h, q, v_nom, v0, todo)
+        return self._solve(r, rw, h, q, v_nom, v0, todo, pair)
 
-    def _call_kernel(self, p: np.ndarray, v_nom: np.ndarray, v0: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def pair_anchors(anchor: np.ndarray, v0: np.ndarray) -> np.ndarray:
+        """The anchor of every row: (N, N+1, 3), column 0 v0, column j + 1 (a_i + a_j) / 2 [m/s]."""
+        n = anchor.shape[0]
+        out = np.empty((n, n + 1, 3))
+        out[:, 0] = v0
+        out[:, 1:] = 0.5 * (anchor[:, None] + anchor[None])
+        return out
+
+    def _call_kernel(self, p: np.ndarray, v_nom: np.ndarray, v0: np.ndarray,
+                     anchor: np.ndarray | None = None) -> np.ndarray:
         """:meth:`__call__` on the compiled kernel (numba backend), N >= 1."""
         n = self._n
         p = np.ascontiguousarray(p, dtype=np.float64)
@@ -506,14 +560,20 @@ class SafetyFilter:
         modified = np.empty(n, dtype=bool)
         deadlock = np.empty(n, dtype=bool)
         counts = self._counts
-        if self._kernel.safety_filter_into(p, v_nom, v0, self._cfg, out, h, modified, deadlock, counts):
+        if anchor is None:
+            passed = self._kernel.safety_filter_into(p, v_nom, v0, self._cfg, out, h, modified, deadlock, counts)
+        else:
+            anchor = np.ascontiguousarray(anchor, dtype=np.float64)
+            passed = self._kernel.safety_filter_anchored_into(p, v_nom, v0, anchor, self._cfg, out, h, modified,
+                                                              deadlock, counts)
+        if passed:
             self.report = SafetyReport(0, self._none, 0, 0, self._none, h)
         else:
             self.report = SafetyReport(int(counts[0]), modified, int(counts[1]), int(counts[2]), deadlock, h)
         return out
 
     # ------------------------------------------------------------------ the QPs
-    def _solve(self, r, rw, h, q, v_nom, v0, todo):
+    def _solve(self, r, rw, h, q, v_nom, v0, todo, pair=None):
         """QP of each follower in todo, rows a^T v <= b with unit normals a = -W r / ||W r||.
 
         Every follower gets N + 1 barrier rows, one per column of h: its own column, a
@@ -537,7 +597,8 @@ class SafetyFilter:
         poly[..., 0] = np.cos(ang)
         poly[..., 1] = np.sin(ang)
         A = np.concatenate((a, poly), axis=1)
-        bu = np.concatenate((self._bu3, allow + a @ v0, self._bu_poly), axis=1)
+        lift = a @ v0 if pair is None else np.einsum("ijk,ijk->ij", a, pair)  # a^T (row's anchor)
+        bu = np.concatenate((self._bu3, allow + lift, self._bu_poly), axis=1)
         bl = self._bl
         out = v_nom.copy()
         n_active = n_qp = n_inf = 0

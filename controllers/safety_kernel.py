@@ -49,7 +49,7 @@ from numba import njit  # noqa: E402
 
 from .safety import KERNEL_CONFIG as _FIELDS  # noqa: E402
 
-__all__ = ["safety_filter_into", "project"]
+__all__ = ["safety_filter_into", "safety_filter_anchored_into", "project"]
 
 # offsets in cfg (module constants, frozen into the compiled code)
 _KAPPA = _FIELDS.index("kappa")
@@ -256,7 +256,18 @@ def project(x0, C, b, m, d, nbar, tol, x, ws, act):  # pragma: no cover - compil
 
 
 @njit(cache=True)
-def _margins(p, v_nom, v0, cfg, h, i):  # pragma: no cover - compiled
+def _pair_anchor(v0, anchor, i, j, out):  # pragma: no cover - compiled
+    """The anchor of row (i, j): v0 for the leader (j = 0), else (a_i + a_j) / 2."""
+    if j == 0:
+        for k in range(3):
+            out[k] = v0[k]
+    else:
+        for k in range(3):
+            out[k] = 0.5 * (anchor[i, k] + anchor[j - 1, k])
+
+
+@njit(cache=True)
+def _margins(p, v_nom, v0, anchor, cfg, h, i):  # pragma: no cover - compiled
     """h[i] and the smallest row margin of follower i, as the reference computes them."""
     n1 = p.shape[0]
     kappa = cfg[_KAPPA]
@@ -264,14 +275,16 @@ def _margins(p, v_nom, v0, cfg, h, i):  # pragma: no cover - compiled
     scaled = cfg[_SCALED] != 0.0
     dist2 = cfg[_DIST2]
     range2 = cfg[_RANGE2]
-    ux = v_nom[i, 0] - v0[0]
-    uy = v_nom[i, 1] - v0[1]
-    uz = v_nom[i, 2] - v0[2]
+    anc = np.empty(3)
     qmin = math.inf
     for j in range(n1):
         if j == i + 1:
             h[i, j] = math.inf
             continue
+        _pair_anchor(v0, anchor, i, j, anc)
+        ux = v_nom[i, 0] - anc[0]
+        uy = v_nom[i, 1] - anc[1]
+        uz = v_nom[i, 2] - anc[2]
         rx = p[i + 1, 0] - p[j, 0]
         ry = p[i + 1, 1] - p[j, 1]
         rz = p[i + 1, 2] - p[j, 2]
@@ -292,6 +305,18 @@ def _margins(p, v_nom, v0, cfg, h, i):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def safety_filter_into(p, v_nom, v0, cfg, out, h, modified, deadlock, counts):  # pragma: no cover - compiled
+    """:func:`safety_filter_anchored_into` with every anchor at the leader's velocity
+    (the filter's default: every pair's halves taken relative to v0)."""
+    anchor = np.empty((v_nom.shape[0], 3))
+    for i in range(v_nom.shape[0]):
+        for k in range(3):
+            anchor[i, k] = v0[k]
+    return safety_filter_anchored_into(p, v_nom, v0, anchor, cfg, out, h, modified, deadlock, counts)
+
+
+@njit(cache=True)
+def safety_filter_anchored_into(p, v_nom, v0, anchor, cfg, out, h, modified, deadlock,
+                                counts):  # pragma: no cover - compiled
     """One call of the safety filter, written into the output arrays.
 
     Parameters
@@ -302,6 +327,9 @@ def safety_filter_into(p, v_nom, v0, cfg, out, h, modified, deadlock, counts):  
         Nominal commands [m/s].
     v0 : (3,) ndarray
         Leader's velocity [m/s].
+    anchor : (N, 3) ndarray
+        The followers' anchor velocities [m/s]: follower i's half of the pair (i, j) is
+        taken relative to (a_i + a_j) / 2 (``SafetyFilter.__call__``'s ``anchor``).
     cfg : (K,) ndarray
         The filter's constants, :meth:`SafetyFilter.kernel_config`.
     out : (N, 3) ndarray
@@ -325,7 +353,7 @@ def safety_filter_into(p, v_nom, v0, cfg, out, h, modified, deadlock, counts):  
     speed_z = cfg[_SPEED_Z]
     n_todo = 0
     for i in range(n):
-        qmin = _margins(p, v_nom, v0, cfg, h, i)
+        qmin = _margins(p, v_nom, v0, anchor, cfg, h, i)
         vx, vy, vz = v_nom[i, 0], v_nom[i, 1], v_nom[i, 2]
         todo = qmin < 0.0 or vx * vx * speed_xy + vy * vy * speed_xy > 1.0 or vz * vz * speed_z > 1.0
         modified[i] = todo
@@ -371,6 +399,7 @@ def safety_filter_into(p, v_nom, v0, cfg, out, h, modified, deadlock, counts):  
     best = pts[3]  # the better escape
     xe = pts[4]  # an escape QP's point to project
     ws = np.empty((11, 4))
+    anc = np.empty((mrows, 3))  # the anchor of each barrier row
     act = np.empty(4, dtype=np.int64)
     n_active = 0
     n_qp = 0
@@ -401,7 +430,9 @@ def safety_filter_into(p, v_nom, v0, cfg, out, h, modified, deadlock, counts):  
             C[nb, 2] = rwz * f
             c = kappa if j == 0 else 0.5 * kappa
             allow[nb] = c * hij * inv
-            qrow[nb] = rx * ux + ry * uy + rwz * uz + (0.5 * c) * hij
+            _pair_anchor(v0, anchor, i, j, anc[nb])
+            qrow[nb] = rx * (v_nom[i, 0] - anc[nb, 0]) + ry * (v_nom[i, 1] - anc[nb, 1]) + rwz * (
+                v_nom[i, 2] - anc[nb, 2]) + (0.5 * c) * hij
             hrow[nb] = hij
             nb += 1
         # right-hand rule: the head-on, stalled violated row of smallest h
@@ -436,7 +467,7 @@ def safety_filter_into(p, v_nom, v0, cfg, out, h, modified, deadlock, counts):  
                 vn[2] += g * rgz
                 deadlock[i] = True
         for k in range(nb):
-            b[k] = allow[k] + (C[k, 0] * v0[0] + C[k, 1] * v0[1] + C[k, 2] * v0[2])
+            b[k] = allow[k] + (C[k, 0] * anc[k, 0] + C[k, 1] * anc[k, 1] + C[k, 2] * anc[k, 2])
         # |v_z| <= vspeed_max
         m = nb
         C[m, 0] = 0.0

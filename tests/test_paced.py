@@ -13,6 +13,8 @@ from ptf_controllers.paced import (
     PacedTracking,
     closing_clearance,
     min_jerk,
+    min_jerk_accel,
+    path_peaks,
     plan_via_points,
     relative_paths,
 )
@@ -32,6 +34,55 @@ def test_the_minimum_jerk_law_against_its_closed_form():
     np.testing.assert_allclose(ds, [0, 0, 30 * 0.25**2 * 0.75**2, 1.875, 30 * 0.75**2 * 0.25**2, 0, 0], atol=1e-15)
     grid = np.linspace(0, 1, 100001)
     assert min_jerk(grid)[1].max() == pytest.approx(1.875, abs=1e-9)
+
+
+def test_the_peaks_of_a_straight_paced_path_are_the_minimum_jerk_law_s():
+    # along a straight path of length L the speed peaks at 15/8 L / T_a (tau = 1/2) and the
+    # acceleration at 10 / sqrt(3) L / T_a^2 (tau = 1/2 -+ sqrt(3)/6), Hogan's closed form; the
+    # planner's grid of 201 samples holds the speed's peak exactly and the acceleration's to
+    # (grid step)^2 of its curvature there (< 1e-3 relative)
+    x = np.linspace(0, 1, 100001)
+    assert min_jerk_accel(x).max() == pytest.approx(10 / np.sqrt(3), rel=1e-9)
+    a = np.array([[0, 0, 0], [6.0, 0.0, 0.0], [0.0, 1.0, 2.0]])
+    h = np.array([[0, 0, 0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    v, vz, acc = path_peaks(2.5, a, h, np.zeros((3, 3)))
+    assert v == pytest.approx(15 / 8 * 5.0 / 2.5, rel=1e-12)
+    assert vz == pytest.approx(15 / 8 * 2.0 / 2.5, rel=1e-12)
+    assert acc == pytest.approx(10 / np.sqrt(3) * 5.0 / 2.5**2, rel=1e-3)
+
+
+def test_the_arrival_stretches_to_the_vehicles_limits():
+    # one follower 8 m from its slot at T_a = 2.4 s would plan 15/8 * 8 / 2.4 = 6.25 m/s: with a
+    # 4.2 m/s limit T_a becomes 15/8 * 8 / 4.2 = 3.571 s; with a 3.0 m/s^2 acceleration limit
+    # instead, 10/sqrt(3) * 8 / T_a^2 = 3 gives T_a = 3.923 s (the larger one wins)
+    topo = Topology(np.array([[0.0]]), np.array([1.0]))
+    law = PTFLaw(topo, c=1.0, alpha=1.5, sign="tanh", boundary_layer=0.01)
+    for speed, accel, want in ((4.2, None, 15 / 8 * 8 / 4.2), (None, 3.0, np.sqrt(10 / np.sqrt(3) * 8 / 3.0)),
+                               (4.2, 3.0, np.sqrt(10 / np.sqrt(3) * 8 / 3.0))):
+        tr = PacedTracking(law, topo, h_max=0.01, track_gain=2.0, brake_accel=1e12, t_arrive=2.4, offsets=np.zeros((1, 3)))
+        tr.speed_limit, tr.accel_limit = speed, accel
+        tr.reset(np.array([[8.0, 0.0, 3.0]]))
+        tr(0.0, 0.01, np.array([[8.0, 0.0, 3.0]]), np.array([0.0, 0.0, 3.0]))
+        assert tr.t_arrive == pytest.approx(want, rel=2e-3), (speed, accel)
+
+
+def test_the_feed_forward_leads_the_time_law_by_the_lead():
+    # a follower on its plan with the leader at rest: the command is the time law's mean
+    # velocity over [t + lead, t + dt + lead] (no correction on the plan, the references still)
+    topo = Topology(np.array([[0.0]]), np.array([1.0]))
+    law = PTFLaw(topo, c=1.0, alpha=1.5, sign="tanh", boundary_layer=0.01)
+    tr = PacedTracking(law, topo, h_max=0.01, track_gain=2.0, brake_accel=1e12, t_arrive=3.0, offsets=np.zeros((1, 3)))
+    tr.lead = 0.21
+    p0 = np.array([0.0, 0.0, 3.0])
+    start = np.array([[4.0, 0.0, 3.0]])
+    tr.reset(start)
+    t, dt = 0.0, 0.01
+    for _ in range(100):
+        q = tr.planned(t) if tr.bumps is not None else start
+        u = tr(t, dt, q, p0)
+        s1, s0 = min_jerk((t + dt + 0.21) / 3.0)[0], min_jerk((t + 0.21) / 3.0)[0]
+        np.testing.assert_allclose(u, [[-(s1 - s0) * 4.0 / dt, 0.0, 0.0]], atol=1e-9)
+        t += dt
 
 
 def test_the_relative_paths_run_from_the_starts_to_the_slots_with_their_own_velocity():

@@ -161,6 +161,9 @@ class Flown:
     tracker: ReferenceTracking | None = None
     safety: object | None = None  # a ptf_controllers.safety.SafetyFilter, or None
     offsets: np.ndarray | None = None  # (N, n) formation offsets, for the filter's positions
+    #: What each follower's half of a pair's barrier is taken relative to (the filter's anchor):
+    #: "leader", "plan" (the time law's velocities, paced) or "measured" (the followers' velocities).
+    safety_anchor: str = "leader"
 
     @property
     def alpha(self) -> float | None:
@@ -228,7 +231,12 @@ class Flown:
             elif self.feedforward == "leader_state":
                 u = u + v0
         if self.safety is not None:
-            u = self.safety(np.vstack([p0, p_bar + self.offsets]), u, v0)
+            anchor = None
+            if self.safety_anchor == "plan":  # every follower's plan, which every follower knows
+                anchor = v0 + self.tracker.pace_velocity
+            elif self.safety_anchor == "measured":
+                anchor = v
+            u = self.safety(np.vstack([p0, p_bar + self.offsets]), u, v0, anchor)
         return u
 
     def heard(self, dt: float, p_bar: np.ndarray, p0: np.ndarray, v: np.ndarray, v0: np.ndarray,
@@ -306,10 +314,12 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
     if spec.safety == "cbf":
         flown.safety, flown.flown["safety"] = _safety_filter(spec, scenario, inner_bandwidth)
         flown.offsets = scenario.offsets
+        flown.safety_anchor = safety_anchor(spec)
+        flown.flown["safety"]["anchor"] = flown.safety_anchor
     else:
         flown.flown["safety"] = {"mode": "none"}
     if flown.realisation == "paced":
-        _plan_against(flown, None if scenario.mujoco is None else scenario.mujoco.speed_max)
+        _plan_against(flown, scenario.mujoco, accel_max, inner_bandwidth)
     flown.kernel = _command_kernel(flown)
     if flown.kernel is not None:
         flown._offsets_c = np.ascontiguousarray(scenario.offsets, dtype=float)
@@ -323,20 +333,33 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
 PLAN_MARGIN = 1.1
 
 
-#: The share of the horizontal speed limit the paced paths may plan with, relative to the
+#: The share of the speed limits and of the tilt's acceleration the paced paths may plan with, relative to the
 #: leader (the rest is the tracking layer's, to catch up, and the leader's own motion's).
 PACE_SPEED_SHARE = 0.7
 
 
-def _plan_against(flown: Flown, speed_max: float | None) -> None:
-    """Give the paced tracker the filter's metric and its planning distance (none without a filter)."""
+def _plan_against(flown: Flown, vehicles, accel_max: float | None, inner_bandwidth: float | None) -> None:
+    """Give the paced tracker the filter's metric and its planning distance (none without a
+    filter), the speeds and acceleration it may plan with (``vehicles``: the scenario's
+    [mujoco] table, None on the kinematic plant) and the lead of its feed-forward, 1 / omega_v."""
     tr = flown.tracker
-    if speed_max is not None:
-        tr.speed_limit = PACE_SPEED_SHARE * speed_max
+    tr.lead = 0.0 if inner_bandwidth is None else 1.0 / inner_bandwidth
+    if vehicles is not None:
+        tr.speed_limit = PACE_SPEED_SHARE * vehicles.speed_max
+        tr.vspeed_limit = PACE_SPEED_SHARE * vehicles.vspeed_max
+        if accel_max is not None:
+            tr.accel_limit = PACE_SPEED_SHARE * accel_max
     if flown.safety is not None:
         tr.distance = PLAN_MARGIN * flown.safety.distance
         tr.metric = np.array([1.0, 1.0, flown.safety.vertical_scale ** 2])
     flown.flown["pacing"] = tr.plan  # filled in at the flight's first law period
+
+
+def safety_anchor(spec: ControllerSpec) -> str:
+    """The filter's anchor a spec flies: its own, else "plan" on paced references, else "leader"."""
+    if spec.safety_anchor is not None:
+        return spec.safety_anchor
+    return "plan" if spec.realisation == "paced" else "leader"
 
 
 def _command_kernel(flown: Flown) -> tuple | None:
@@ -344,9 +367,12 @@ def _command_kernel(flown: Flown) -> tuple | None:
 
     The compiled period covers the reference realisation of every law with a reference
     kernel (``reference_kernel.kernel_spec``), with or without the filter: not a user
-    law, the direct realisation, a missing numba or ``PTF_MUJOCO_NO_JIT``.
+    law, the direct realisation, a filter anchored elsewhere than at the leader, a missing
+    numba or ``PTF_MUJOCO_NO_JIT``.
     """
     if flown.realisation != "reference" or flown.tracker is None or flown.tracker.kernel is None:
+        return None
+    if flown.safety is not None and flown.safety_anchor != "leader":
         return None
     if flown.safety is not None and getattr(flown.safety, "backend", "numpy") != "numba":
         return None
@@ -365,6 +391,7 @@ def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: fl
         SafetyFilter,
         recommended_distance,
         recommended_kappa,
+        recommended_plan_kappa,
     )
 
     if scenario.dimension != 3:
@@ -376,7 +403,9 @@ def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: fl
         scenario.leader_velocity(np.linspace(0.0, scenario.duration, 2001)), axis=1)))
     dist = spec.safety_distance if spec.safety_distance is not None else recommended_distance(
         bw, leader_speed=leader_speed)
-    kappa = spec.safety_kappa if spec.safety_kappa is not None else recommended_kappa(bw)
+    # a filter anchored at the plan brakes only what the plan does not foresee (safety.py)
+    rule = recommended_plan_kappa if safety_anchor(spec) == "plan" else recommended_kappa
+    kappa = spec.safety_kappa if spec.safety_kappa is not None else rule(bw)
     kw = {}
     if scenario.mujoco is not None:
         kw = dict(speed_max=scenario.mujoco.speed_max, vspeed_max=scenario.mujoco.vspeed_max)
@@ -385,7 +414,7 @@ def _safety_filter(spec: ControllerSpec, scenario: Scenario, inner_bandwidth: fl
             "vertical_scale": filt.vertical_scale, "sensing_range": filt.sensing_range}
     # what the inner loop's rules give, against which the verdict checks a scenario's own values
     filt.recommended = {"distance": float(recommended_distance(bw, leader_speed=leader_speed)),
-                        "kappa": float(recommended_kappa(bw))}
+                        "kappa": float(rule(bw))}
     return filt, info
 
 

@@ -17,7 +17,9 @@ from .spec import (
 from .tomltable import Table
 from .user_law import build_python_law, resolve_law
 
-_SAFETY_KEYS = ("safety", "safety_distance", "safety_kappa", "safety_vertical_scale")
+_SAFETY_KEYS = ("safety", "safety_distance", "safety_kappa", "safety_vertical_scale", "safety_anchor")
+#: What a follower's half of a pair's barrier may be taken relative to (SafetyFilter's anchor).
+SAFETY_ANCHORS = ("leader", "plan", "measured")
 _REFERENCE_KEYS = ("reference_band", "track_gain", "brake_fraction")
 # the realisation options every comparison law shares (ptf_mujoco.flight.realise)
 _REALISE_KEYS = ("realisation", "feedforward", "gains", "separation") + _REFERENCE_KEYS + _SAFETY_KEYS
@@ -80,12 +82,16 @@ def _controllers(top: Table, file: str, overrides: dict, plant: str) -> tuple[Co
         kappa = tab.float("safety_kappa", required=False, lo=0.0, lo_open=True)
         # not given: 2.0, or derived from the downwash where the scenario flies with it (load.py)
         vscale = tab.float("safety_vertical_scale", required=False, lo=0.0, lo_open=True, hi=10.0)
+        anchor = tab.str("safety_anchor", None, choices=SAFETY_ANCHORS) if tab.has("safety_anchor") else None
         if mode == "none":
-            for key in ("safety_distance", "safety_kappa", "safety_vertical_scale"):
+            for key in ("safety_distance", "safety_kappa", "safety_vertical_scale", "safety_anchor"):
                 if tab.has(key):
                     raise tab.err(key, "is an option of safety = 'cbf'")
+        if anchor == "plan" and specs[idx].realisation != "paced":
+            raise tab.err("safety_anchor", "'plan' needs realisation = 'paced' (the planned velocities)",
+                          "'leader' or 'measured'")
         specs[idx] = dataclasses.replace(specs[idx], safety=mode, safety_distance=dist, safety_kappa=kappa,
-                                         safety_vertical_scale=vscale,
+                                         safety_vertical_scale=vscale, safety_anchor=anchor,
                                          safety_vertical_from="default" if vscale is None else "scenario")
     labels = [s.label for s in specs]
     dup = {x for x in labels if labels.count(x) > 1}

@@ -77,6 +77,10 @@ class ControllerSpec:
     safety: str = "none"  # "cbf": collision-avoidance filter on the commands (ptf_controllers.safety), or "none"
     safety_distance: float | None = None  # CBF centre distance [m]; None: recommended from the inner loop
     safety_kappa: float | None = None  # CBF rate [1/s]; None: recommended from the inner loop
+    # what each follower's half of a pair's barrier is taken relative to: "leader" (the leader's
+    # velocity), "plan" (the pair's planned velocities; paced only) or "measured" (the pair's
+    # measured velocities); None: "plan" on paced references, else "leader"
+    safety_anchor: str | None = None
     # s of the CBF metric diag(1, 1, s): vehicles pass D / s apart vertically (a scenario that gives
     # none: 2.0; None only while the loader reads it)
     safety_vertical_scale: float | None = 2.0
