@@ -49,6 +49,8 @@ the backstop.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .reference import ReferenceTracking, braking_gain
@@ -204,6 +206,140 @@ def plan_via_points(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, 
     return bumps, conflicts, left
 
 
+
+#: The ways a paced tracker plans its via-points: the distributed rounds every follower runs
+#: (:func:`plan_via_points`) or one joint optimisation (:func:`plan_via_points_centralised`).
+DECONFLICTIONS = ("via_points", "centralised")
+
+
+def plan_via_points_centralised(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, distance: float,
+                                w: np.ndarray, *, max_via: float = 3.0, rounds: int = 12, maxiter: int = 100,
+                                add_margin: float = 0.02, info: dict | None = None
+                                ) -> tuple[np.ndarray, list[tuple[int, int]], int]:
+    """Via-points from one joint optimisation over every follower's: the least total squared
+    via-point size that keeps every closing pair outside ``distance``.
+
+    What it optimises: the via-points c_1 ... c_N (the leader's zero) minimising
+    sum_k |c_k|^2, which is 15 / 8 of the planned paths' total squared deviation from their
+    straight lines, integrated over s (the deviation is 4 s (1 - s) c_k, and the integral of
+    (4 s (1 - s))^2 over [0, 1] is 8 / 15), subject to |c_k| <= ``max_via`` and to the
+    constraint set :func:`closing_clearance` evaluates: at every grid sample where a pair
+    closes in and 4 s (1 - s) >= MIN_LEVER, |p_j - p_k|_W >= ``distance``.
+
+    How: SLSQP (scipy.optimize) from the distributed plan (:func:`plan_via_points`), on an
+    active set of samples: each round adds, for every pair that comes within ``add_margin``
+    of the distance (or inside it), its worst sample, solves (at most ``maxiter`` SLSQP
+    iterations), and checks the answer on the whole grid; it stops when no pair is inside,
+    or after ``rounds`` rounds. The time it takes is bounded by ``rounds`` x ``maxiter``
+    iterations, not by a clock, so the same starts give the same plan on any machine. A
+    sample in the active set is kept at the distance even where the solution turns the pair
+    there to opening (a little stricter than the constraint set). The problem is not convex
+    (each constraint keeps a pair outside a ball), so the answer is a local optimum.
+
+    What it assumes: one planner that knows every start, a ground station that measures them,
+    plans and sends each follower its via-point before the flight (the distributed planner
+    needs no messages). It falls back to the distributed plan, and says so in ``info``, where
+    the optimisation leaves a pair inside the distance or a via-point beyond ``max_via``, and
+    keeps the distributed plan where that is clear and no larger.
+
+    Parameters and returns as :func:`plan_via_points`; ``info`` (a dict, filled in when
+    given): ``status`` ("optimised", "kept the distributed plan: ..." or "fell back to the
+    distributed plan: ..."), ``rounds``, ``iterations`` (SLSQP's, over all rounds),
+    ``active`` (samples in the active set), ``objective`` and ``distributed_objective``
+    (sum |c_k|^2 [m^2] of the two plans).
+    """
+    from scipy.optimize import minimize
+
+    k = len(rel_starts)
+    iu = np.triu_indices(k, 1)
+    dist_bumps, conflicts, dist_left = plan_via_points(t_arrive, rel_starts, slots, distance, w, max_via=max_via)
+    out = {} if info is None else info
+    out.clear()
+    dist_obj = float(np.sum(dist_bumps**2))
+    out.update(rounds=0, iterations=0, active=0, objective=dist_obj, distributed_objective=dist_obj)
+    if not conflicts:  # nothing to deconflict: no via-points, as the distributed plan
+        out["status"] = "optimised"
+        return dist_bumps, conflicts, dist_left
+    s = min_jerk(np.linspace(0.0, 1.0, PLAN_SAMPLES))[0]
+    lever = 4.0 * s * (1.0 - s)
+    base = (1.0 - s)[:, None, None] * rel_starts + s[:, None, None] * slots  # (S, K, 3), no via-points
+    target = distance + 1e-6  # a hair outside, so that the grid check reads it clear
+    nv = 3 * (k - 1)
+
+    def full(x):
+        return np.vstack([np.zeros(3), x.reshape(k - 1, 3)])
+
+    active: set[tuple[int, int, int]] = set()
+
+    def add_worst(bumps):
+        margin, worst, _ = closing_clearance(t_arrive, rel_starts, slots, bumps, distance, w)
+        m = margin[iu]
+        for a, b in zip(iu[0][m < add_margin], iu[1][m < add_margin]):
+            active.add((int(worst[a, b]), int(a), int(b)))
+        return int(np.sum(m < 0.0))
+
+    add_worst(np.zeros((k, 3)))
+    add_worst(dist_bumps)
+    x = dist_bumps[1:].ravel().copy()
+    left = dist_left
+    for rnd in range(rounds):
+        idx, a, b = (np.array(v) for v in zip(*sorted(active)))
+        lev = lever[idx][:, None]
+        r0 = base[idx, a] - base[idx, b]  # (P, 3)
+
+        def cons(x, idx=idx, a=a, b=b, lev=lev, r0=r0):
+            c = full(x)
+            r = r0 + lev * (c[a] - c[b])
+            pair = np.sqrt(np.einsum("pk,k,pk->p", r, w, r)) - target
+            return np.concatenate([pair, max_via**2 - np.sum(c[1:] ** 2, axis=1)])
+
+        def jac(x, a=a, b=b, lev=lev, r0=r0):
+            c = full(x)
+            r = r0 + lev * (c[a] - c[b])
+            g = lev * (r * w) / np.maximum(np.sqrt(np.einsum("pk,k,pk->p", r, w, r)), 1e-9)[:, None]
+            jp = np.zeros((len(a), k, 3))
+            np.add.at(jp, (np.arange(len(a)), a), g)
+            np.add.at(jp, (np.arange(len(a)), b), -g)
+            jv = np.zeros((k - 1, k - 1, 3))
+            jv[np.arange(k - 1), np.arange(k - 1)] = -2.0 * c[1:]
+            return np.vstack([jp[:, 1:].reshape(len(a), nv), jv.reshape(k - 1, nv)])
+
+        res = minimize(lambda x: float(x @ x), x, jac=lambda x: 2.0 * x, method="SLSQP",
+                       constraints=[{"type": "ineq", "fun": cons, "jac": jac}],
+                       options={"maxiter": maxiter, "ftol": 1e-10})
+        x = res.x
+        out["rounds"] = rnd + 1
+        out["iterations"] += int(res.nit)
+        before = len(active)
+        left = add_worst(full(x))
+        if left == 0 or len(active) == before:
+            break
+    bumps = full(x)
+    out["active"] = len(active)
+    out["objective"] = float(np.sum(bumps**2))
+    too_big = bool(np.any(np.linalg.norm(bumps, axis=1) > max_via + 1e-6))
+    if left or too_big:
+        why = f"{left} pair(s) inside the distance" if left else "a via-point beyond max_via"
+        out["status"] = f"fell back to the distributed plan: {why} after {out['rounds']} rounds"
+        out["objective"] = dist_obj
+        return dist_bumps, conflicts, dist_left
+    if dist_left == 0 and dist_obj <= out["objective"]:
+        out["status"] = "kept the distributed plan: the optimisation found none smaller"
+        out["objective"] = dist_obj
+        return dist_bumps, conflicts, dist_left
+    out["status"] = "optimised"
+    return bumps, conflicts, 0
+
+
+def extra_length(rel_starts: np.ndarray, slots: np.ndarray, bumps: np.ndarray, samples: int = 2001) -> np.ndarray:
+    """How much longer each planned path relative to the leader is than the straight line from
+    its start to its slot (K,) [m]: the polyline through ``samples`` points of
+    (1 - s) a_k + s h_k + 4 s (1 - s) c_k over s in [0, 1], less |h_k - a_k|."""
+    s = np.linspace(0.0, 1.0, samples)[:, None, None]
+    pos = (1.0 - s) * rel_starts + s * slots + 4.0 * s * (1.0 - s) * bumps
+    length = np.linalg.norm(np.diff(pos, axis=0), axis=2).sum(axis=0)
+    return length - np.linalg.norm(slots - rel_starts, axis=1)
+
 class PacedTracking(ReferenceTracking):
     """The reference realisation with paced references (see the module docstring).
 
@@ -219,13 +355,19 @@ class PacedTracking(ReferenceTracking):
         The planning distance [m] in the metric diag(``metric``); None: no deconfliction.
     metric : (3,) array_like
         The metric's diagonal (the collision filter's).
+    deconfliction : str
+        "via_points" (:func:`plan_via_points`, the distributed rounds) or "centralised"
+        (:func:`plan_via_points_centralised`, a ground station's joint optimisation).
     """
 
     def __init__(self, law, topology, *, t_arrive: float, offsets: np.ndarray, distance: float | None = None,
-                 metric=(1.0, 1.0, 1.0), **kw):
+                 metric=(1.0, 1.0, 1.0), deconfliction: str = "via_points", **kw):
         super().__init__(law, topology, **kw)
         if not t_arrive > 0:
             raise ValueError(f"t_arrive = {t_arrive:g} s must be > 0")
+        if deconfliction not in DECONFLICTIONS:
+            raise ValueError(f"deconfliction = {deconfliction!r} is not one of {', '.join(DECONFLICTIONS)}")
+        self.deconfliction = deconfliction
         self.t_pace = self.t_arrive = float(t_arrive)
         #: The planned paths' largest horizontal speed relative to the leader [m/s]; T_a grows
         #: where they would exceed it (None: no limit). The leader's own speed is not taken off:
@@ -269,8 +411,15 @@ class PacedTracking(ReferenceTracking):
         rel = np.vstack([np.zeros(dim), self.lead_offset + self.offsets])  # row 0: the leader
         slots = np.vstack([np.zeros(dim), self.offsets])
         limits = (self.speed_limit, self.vspeed_limit, self.accel_limit)
+        central = self.deconfliction == "centralised"
+        info: dict = {}
+        clock = time.perf_counter()
         for _ in range(4):
-            if plan3:
+            if plan3 and central:
+                bumps, conflicts, left = plan_via_points_centralised(self.t_arrive, rel, slots, self.distance,
+                                                                     self.metric, info=info)
+                self.bumps = bumps[1:]
+            elif plan3:
                 bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
                 self.bumps = bumps[1:]
             if dim != 3 or all(x is None for x in limits):
@@ -282,10 +431,22 @@ class PacedTracking(ReferenceTracking):
             if stretch <= 1.0 + 1e-12:
                 break
             self.t_arrive *= stretch
+        elapsed = time.perf_counter() - clock
         self.plan.update(t_arrive=self.t_arrive, t_pace=self.t_pace, lead=self.lead,
-                         deconfliction="via_points" if plan3 else "none",
+                         deconfliction=self.deconfliction if plan3 else "none",
                          planning_distance=self.distance, conflicts=[list(c) for c in conflicts],
                          conflicts_left=left, max_via_point=float(np.linalg.norm(self.bumps, axis=1).max()))
+        if plan3:
+            # the plan's size: sum |c_k| [m], and how much longer the planned paths relative to
+            # the leader are than straight lines, summed over the followers [m]; the planner's
+            # wall-clock time (every pass of the arrival loop) [s], a record, not a result
+            self.plan.update(via_point_total=float(np.linalg.norm(self.bumps, axis=1).sum()),
+                             extra_length=float(extra_length(rel, slots, np.vstack([np.zeros(dim), self.bumps])
+                                                             ).sum()),
+                             planner_time=float(elapsed))
+        if plan3 and central:
+            self.plan.update(planner_status=info.get("status", ""), planner_rounds=info.get("rounds", 0),
+                             planner_iterations=info.get("iterations", 0))
 
     def time_law(self, t: float) -> np.ndarray:
         """(1 - s) d_i + 4 s (1 - s) c_i: what the time law adds to the references at t (N, n) [m]."""

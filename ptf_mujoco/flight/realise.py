@@ -536,7 +536,8 @@ def _reference(spec: ControllerSpec, scenario: Scenario, *, dt: float, inner_ban
     h_max = min(dt, phi / (c * dmax))
     paced = None
     if spec.realisation == "paced":
-        paced = {"t_arrive": pace_fraction(spec) * spec.tp, "offsets": scenario.offsets}
+        paced = {"t_arrive": pace_fraction(spec) * spec.tp, "offsets": scenario.offsets,
+                 "deconfliction": spec.deconfliction}
     tracker, tracking = _tracker(spec, law, topo, dt=dt, h_max=h_max, inner_bandwidth=inner_bandwidth,
                                  accel_max=accel_max, kernel=_kernel_for(law), paced=paced)
     if t_ref > (paced or {}).get("t_arrive", np.inf):

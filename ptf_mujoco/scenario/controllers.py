@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ptf_controllers.design import ALPHA_MAX, DesignError, design_ptf
 from ptf_controllers.graph import Topology
+from ptf_controllers.paced import DECONFLICTIONS
 from ptf_mujoco.base.errors import ScenarioError
 
 from .spec import (
@@ -25,7 +26,7 @@ _REFERENCE_KEYS = ("reference_band", "track_gain", "brake_fraction")
 _REALISE_KEYS = ("realisation", "feedforward", "gains", "separation") + _REFERENCE_KEYS + _SAFETY_KEYS
 _CONTROLLER_KEYS = {
     "ptf": ("kind", "label", "tp", "alpha", "gamma", "alpha_root", "sign", "boundary_layer", "c",
-            "reference_fraction", "pace_fraction") + _REALISE_KEYS,
+            "reference_fraction", "pace_fraction", "deconfliction") + _REALISE_KEYS,
     "fixed_time": ("kind", "label", "a", "b", "a1", "b1", "g1", "sign", "boundary_layer") + _REALISE_KEYS,
     "tv_prescribed": ("kind", "label", "eta", "t_pre") + _REALISE_KEYS,
     "linear": ("kind", "label", "k") + _REALISE_KEYS,
@@ -87,6 +88,9 @@ def _controllers(top: Table, file: str, overrides: dict, plant: str) -> tuple[Co
             for key in ("safety_distance", "safety_kappa", "safety_vertical_scale", "safety_anchor"):
                 if tab.has(key):
                     raise tab.err(key, "is an option of safety = 'cbf'")
+        if mode == "none" and specs[idx].deconfliction == "centralised":
+            raise tab.err("deconfliction", "'centralised' plans against the collision filter's distance: it needs "
+                          "safety = 'cbf'", "via_points")
         if anchor == "plan" and specs[idx].realisation != "paced":
             raise tab.err("safety_anchor", "'plan' needs realisation = 'paced' (the planned velocities)",
                           "'leader' or 'measured'")
@@ -201,8 +205,11 @@ def _ptf_spec(tab: Table, label: str, overrides: dict) -> ControllerSpec:
         # T_a = pace_fraction T_p, no earlier than the references' T_r = reference_fraction T_p
         lo = extra["reference_fraction"]
         extra["pace_fraction"] = tab.float("pace_fraction", max(PACE_FRACTION, lo), lo=lo, hi=1.0)
-    elif tab.has("pace_fraction"):
-        raise tab.err("pace_fraction", "is an option of realisation = 'paced'")
+        extra["deconfliction"] = tab.str("deconfliction", "via_points", choices=DECONFLICTIONS)
+    else:
+        for key in ("pace_fraction", "deconfliction"):
+            if tab.has(key):
+                raise tab.err(key, "is an option of realisation = 'paced'")
     return ControllerSpec("ptf", label, tp=tp, alpha=alpha, gamma=gamma, alpha_root=root,
                           sign=sign, boundary_layer=bl, c=c, feedforward=ff, separation=common["separation"],
                           realisation=real, **extra)

@@ -71,6 +71,9 @@ class ControllerSpec:
     realisation: str = "direct"  # "direct" or "reference" (ptf; see ptf_mujoco.flight.realise)
     reference_fraction: float = 0.5  # T_r / T_p of the reference layer (realisation = "reference")
     pace_fraction: float | None = None  # T_a / T_p, when paced references arrive (realisation = "paced")
+    # how paced references plan their via-points: "via_points" (every follower's same distributed
+    # rounds) or "centralised" (one joint optimisation, a ground station's); realisation = "paced"
+    deconfliction: str = "via_points"
     reference_band: float | None = None  # reference lag behind a leader at u0_max [m]; None: settle_tol / 10
     track_gain: float | None = None  # tracking slope [1/s]; None: inner bandwidth / separation
     brake_fraction: float = 0.5  # share of g tan(tilt_max) the tracking law plans to brake with
