@@ -94,6 +94,7 @@ A4. The vehicles beyond ``sensing_range`` are ignored. A pair that enters the ra
     inside its cone at high speed needs a large correction at once; the QP's fallback then
     softens the rows rather than fail.
 A5. No vertical escape (the distance filter's second deadlock rule) is implemented here.
+A6. (mode "either" only) The followers know each other's nominal commands.
 
 Call::
 
@@ -139,7 +140,15 @@ class ConeFilter:
     sides : int
         Sides of the polygon inscribed in the horizontal speed disc (even, >= 4).
     min_speed : float
-        Relative speed |S (v_i - v_j)| below which a pair takes the distance row [m/s].
+        Relative speed |S (v_i - v_j)| below which a pair takes the distance row [m/s]. The
+        default 0.3 m/s is about tau |a_0|max (0.135 s x 2.2 m/s^2 for the hexagon leader), the
+        relative velocity the lag alone leaves behind an accelerating leader (A2): below it the
+        direction of the relative velocity, which the cone row acts on, is lag and noise.
+    mode : {"cone", "either"}
+        "cone": the rows above. "either": a pair is left alone when the pair's cone condition
+        holds at both nominal commands (it will pass clear) or its distance condition does;
+        otherwise the distance row is enforced (A6: the followers know each other's nominal
+        commands; the leader's is its measured velocity).
     deadlock_angle_deg, deadlock_bias : float
         The right-hand rule: head-on within this angle [deg], bias [m/s] (0 turns it off).
     fallback_weight : float
@@ -152,9 +161,12 @@ class ConeFilter:
 
     def __init__(self, distance: float = 1.0, *, tau: float = 1.0 / 7.4, kappa_cone: float = 7.4,
                  kappa: float = 3.0, vertical_scale: float = 1.0, sensing_range: float | None = None,
-                 speed_max: float = 6.0, vspeed_max: float = 3.0, sides: int = 8, min_speed: float = 0.05,
+                 speed_max: float = 6.0, vspeed_max: float = 3.0, sides: int = 8, min_speed: float = 0.3,
                  deadlock_angle_deg: float = 10.0, deadlock_bias: float = 0.5, fallback_weight: float = 1e4,
-                 tol: float = 1e-9):
+                 tol: float = 1e-9, mode: str = "cone"):
+        if mode not in ("cone", "either"):
+            raise ValueError(f"mode = {mode!r} must be 'cone' or 'either'")
+        self.mode = mode
         for name, val in (("distance", distance), ("tau", tau), ("kappa_cone", kappa_cone), ("kappa", kappa),
                           ("vertical_scale", vertical_scale), ("speed_max", speed_max),
                           ("vspeed_max", vspeed_max), ("min_speed", min_speed), ("fallback_weight", fallback_weight)):
@@ -260,13 +272,7 @@ class ConeFilter:
         c = g * s  # row normal in command space
         term1 = on * on + on * ro / sig
         beta = np.einsum("ijk,ijk->ij", c, w) - self.tau * (term1 + self.kappa_cone * np.where(cone, h_c, 0.0))
-        if anchor is None:
-            pair = np.broadcast_to(v0, r.shape)
-        else:
-            anchor = np.asarray(anchor, dtype=float)
-            pair = np.empty_like(r)
-            pair[:, 0] = v0
-            pair[:, 1:] = 0.5 * (anchor[:, None] + anchor[None])
+        pair = self._pair(r, v0, anchor)
         # distance rows: 2 W r . (u_i - a) >= -kappa_j h_d, kappa_j = kappa share-weighted
         dn = 2.0 * rho * s
         normal = np.where(cone[..., None], c, dn)
@@ -297,6 +303,8 @@ class ConeFilter:
         normal, lb, cone, h_d, h_c = self.rows(p, v0, v, anchor)
         self.cone, self.cone_h = cone, h_c
         q = np.einsum("ijk,ik->ij", normal, v_nom) - lb  # margin of each row at the nominal, >= 0 holds
+        if self.mode == "either" and cone.any():
+            normal, lb, q = self._either(p, v_nom, v0, anchor, normal, lb, q, cone)
         sq = (v_nom * v_nom) @ self._speed_m
         if q.min() >= 0.0 and sq.max() <= 1.0:
             self.report = SafetyReport(0, self._none, 0, 0, self._none, h_d)
@@ -308,7 +316,7 @@ class ConeFilter:
         a = -normal * inv[..., None]  # a . u <= b, unit normals
         b = np.where(zero, _INF, -lb * inv)
         vn = v_nom.copy()
-        deadlock = self._deadlock_bias(vn, a, b, q, h_d, cone, p, v0, anchor, todo)
+        deadlock = self._deadlock_bias(vn, a, b, q, h_d, cone & (self.mode == "cone"), p, v0, anchor, todo)
         ang = self._face_ang + np.arctan2(vn[:, 1], vn[:, 0])[:, None]
         poly = np.zeros((n, ang.shape[1], 3))
         poly[..., 0] = np.cos(ang)
@@ -331,6 +339,49 @@ class ConeFilter:
             n_active += int(np.count_nonzero(lam))
         self.report = SafetyReport(n_active, todo, n_qp, n_inf, deadlock, h_d)
         return out
+
+    def _either(self, p, v_nom, v0, anchor, normal, lb, q, cone):
+        """Mode "either": the distance rows, less those of pairs whose cone condition holds at the
+        pair's nominal commands (the pair's margin: follower i's half plus follower j's half at
+        v_nom_j, or the whole row against the leader at u_0 = v_0)."""
+        n = v_nom.shape[0]
+        U = np.vstack([v0, v_nom])
+        # pair margin: q_ij (i's half at v_nom_i) + q_ji (j's half at v_nom_j); the leader's row is whole
+        pair_q = q.copy()
+        pair_q[:, 1:] += q[:, 1:].T
+        clear = cone & (pair_q >= 0.0)
+        normal_d, lb_d = self._distance_rows(p, v0, anchor, n)
+        normal = np.where(clear[..., None], 0.0, normal_d)
+        lb = np.where(clear, -_INF, lb_d)
+        q = np.einsum("ijk,ik->ij", normal, U[1:]) - lb
+        return normal, lb, q
+
+    def _distance_rows(self, p, v0, anchor, n):
+        """The distance rows of every pair (the fallback rows of :meth:`rows`), ignored pairs zeroed."""
+        s = self._s
+        r = p[1:, None] - p
+        rho = r * s
+        d2 = np.einsum("ijk,ijk->ij", rho, rho)
+        e2 = np.einsum("ijk,ijk->ij", r, r)
+        ignore = self._own | (e2 > self.sensing_range**2) | (d2 == 0.0)
+        pair = self._pair(r, v0, anchor)
+        dn = 2.0 * rho * s
+        lb = -self.kappa * self._share * np.where(ignore, 0.0, d2 - self.distance**2) \
+            + np.einsum("ijk,ijk->ij", dn, pair)
+        dn[ignore] = 0.0
+        lb[ignore] = -_INF
+        return dn, lb
+
+    @staticmethod
+    def _pair(r, v0, anchor):
+        """Every row's anchor (N, N+1, 3): v0 against the leader, (a_i + a_j) / 2 (or v0) against a follower."""
+        if anchor is None:
+            return np.broadcast_to(v0, r.shape)
+        anchor = np.asarray(anchor, dtype=float)
+        pair = np.empty_like(r)
+        pair[:, 0] = v0
+        pair[:, 1:] = 0.5 * (anchor[:, None] + anchor[None])
+        return pair
 
     def _fallback(self, vn, A, bu):
         """Infeasible QP: the speed set kept, the barrier rows softened by one common slack t >= 0."""
@@ -362,14 +413,7 @@ class ConeFilter:
         e = -(r * self._s * self._s)
         en = np.sqrt(np.einsum("ijk,ijk->ij", e, e))
         e = e / np.where(en == 0.0, 1.0, en)[..., None]
-        if anchor is None:
-            w = (vn - v0)[:, None]
-        else:
-            anchor = np.asarray(anchor, dtype=float)
-            pair = np.empty_like(r)
-            pair[:, 0] = v0
-            pair[:, 1:] = 0.5 * (anchor[:, None] + anchor[None])
-            w = vn[:, None] - pair
+        w = vn[:, None] - self._pair(r, v0, anchor)
         w = np.broadcast_to(w, e.shape)
         approach = np.einsum("ijk,ijk->ij", e, w)
         speed = np.sqrt(np.einsum("ijk,ijk->ij", w, w))
