@@ -42,8 +42,9 @@ def test_the_centralised_plan_clears_every_closing_pair_and_is_no_larger_than_th
     # planner's (closing_clearance), so its plan, where it clears every pair, is a feasible
     # point of the same problem: a valid reference for the objective sum |c_k|^2. The
     # centralised planner starts from it and keeps it where it finds nothing smaller, so it
-    # can never be larger; the rounds stop 5 cm short of the worst sample's optimum (step / 2
-    # per follower), so a local optimiser improves on it wherever a pair conflicts. Asserted:
+    # can never be larger; the distributed rounds push each pair apart along W r at its worst
+    # sample, pair by pair, in 5 cm steps, which is not the least total, so a local optimiser
+    # improves on it wherever a pair conflicts. Asserted:
     # every plan clears the dense grid (6 cm: a closing pair's 3 m/s x 21 ms between the
     # planner's 201 samples, as in test_paced), it is never larger, and it is strictly smaller
     # on at least 25 of 30 starts (the optimiser's own answer, not the distributed plan kept).
