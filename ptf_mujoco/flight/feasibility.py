@@ -119,6 +119,7 @@ def predict_settling(
     lag_scale: float = 1.0,
     downwash=None,
     gravity: float = 9.81,
+    stats: dict | None = None,
 ) -> float:
     """Settling time of a realised law on an envelope-limited model of the vehicles [s].
 
@@ -134,7 +135,9 @@ def predict_settling(
     times its share, held over each law period. The leader flies its plan exactly; no other
     disturbance. The result
     is the first time after which max_i |xi_i| stays <= settle_tol (inf if not within
-    ``horizon``), checked against the simulation over the envelope sweep.
+    ``horizon``), checked against the simulation over the envelope sweep. ``stats``, a dict,
+    receives ``speed_limited``: the share of law periods in which some follower's command
+    is at the horizontal speed limit (at least SPEED_LIMITED_AT of it).
     """
     n_steps = int(round(horizon / dt))
     t = np.arange(n_steps + 1) * dt
@@ -152,6 +155,7 @@ def predict_settling(
     law = flown.law
     flown.reset(p - offsets)
     sq = np.empty(n_steps + 1)  # max_i |xi_i|^2; the square root is taken once at the end
+    limited = 0  # law periods with a command at the speed limit
     for k in range(n_steps + 1):
         pb = p - offsets
         xi = pb - p0[k]
@@ -163,6 +167,7 @@ def predict_settling(
         if downwash is not None:  # hovering thrusts of like vehicles: the force per unit mass
             wake = -downwash.forces(np.vstack([p0[k], p]), np.full(len(p) + 1, gravity))[1:, 2]
         sh = np.hypot(u[:, 0], u[:, 1])
+        limited += sh.max() >= SPEED_LIMITED_AT * speed_max
         u[:, :2] *= (speed_max / np.maximum(sh, speed_max))[:, None]
         np.clip(u[:, 2], -vspeed_max, vspeed_max, out=u[:, 2])
         for _ in range(substeps):
@@ -179,6 +184,8 @@ def predict_settling(
             v += h * acc
             v[:, 2] -= h * wake
             p += h * v
+    if stats is not None:
+        stats["speed_limited"] = limited / max(n_steps, 1)
     err = np.sqrt(sq)  # sqrt is monotone and correctly rounded: sqrt of the max = max of the sqrts
     above = np.flatnonzero(err > settle_tol)
     if above.size == 0:
@@ -192,6 +199,21 @@ def predict_settling(
 #: error against the simulated settling time is within this margin over the envelope
 #: sweep (README, "Prescribed time on the vehicles").
 FEASIBILITY_MARGIN = 0.2
+#: The margins of the paced realisation (its preview flies the same plan as the vehicles, so
+#: it errs less): PACED_MARGIN where the previewed commands stay inside the speed set,
+#: PACED_MARGIN_LIMITED where they ride its limit in more than SPEED_LIMITED_SHARE of the law
+#: periods (the vehicles then fly at the edge of their envelope, where the large tilt
+#: reversals that the point-mass preview leaves out make them overshoot). Set on 100 starts
+#: of a tuning seed (2) at T_p = 4 and 5 s as the smallest round margins above every start's
+#: ratio of flown to previewed settling time: at most 1.152 where the commands stayed inside
+#: the speed set, 1.273 where they rode its limit (19 of the 100 starts at 4 s, 8 at 5 s);
+#: validated on the envelope sweep's seed (README, "Paced references").
+PACED_MARGIN = 0.16
+PACED_MARGIN_LIMITED = 0.28
+#: A command is at the speed limit from this share of it on [-].
+SPEED_LIMITED_AT = 0.98
+#: ... and a preview rides the limit when more than this share of its law periods do [-].
+SPEED_LIMITED_SHARE = 0.05
 #: The slow bracket of the preview: the attitude loop's lag times this factor. A
 #: first-order lag at the loop's -3 dB bandwidth leaves out the phase of the rotor lag
 #: and the sample hold; the verdict must hold for the slower reduction too.
@@ -346,6 +368,7 @@ class Preview:
         self.dt = envelope.dt
         self.n_steps = int(round(horizon / self.dt))
         self._tables = None
+        self.speed_limited = None  # share of the last numpy preview's periods at the speed limit
         self.backend = "numpy"  # of the last call
         self.periods = self.n_steps + 1  # law periods the last call previewed (per bracket)
 
@@ -365,12 +388,23 @@ class Preview:
 
     def _numpy(self, flown, lag_scale: float) -> float:
         sc, env = self.scenario, self.envelope
-        return predict_settling(
+        stats: dict = {}
+        out = predict_settling(
             flown, offsets=sc.offsets, follower_positions=sc.follower_positions, leader_path=self.path,
             leader_velocity=sc.leader_velocity, speed_max=env.speed_max, vspeed_max=env.vspeed_max,
             accel_max=self.accel, inner=self.envelope.design, settle_tol=sc.settle_tol, horizon=self.horizon,
-            dt=self.dt, lag_scale=lag_scale, downwash=env.downwash, gravity=env.gravity,
+            dt=self.dt, lag_scale=lag_scale, downwash=env.downwash, gravity=env.gravity, stats=stats,
         )
+        if lag_scale == BRACKETS[0]:
+            self.speed_limited = stats["speed_limited"]
+        return out
+
+    def margin(self) -> float:
+        """The verdict's margin for the last preview: FEASIBILITY_MARGIN, or on paced references
+        PACED_MARGIN (PACED_MARGIN_LIMITED where its commands rode the speed limit)."""
+        if self.spec.realisation != "paced" or self.speed_limited is None:
+            return FEASIBILITY_MARGIN
+        return PACED_MARGIN_LIMITED if self.speed_limited > SPEED_LIMITED_SHARE else PACED_MARGIN
 
     def _compiled(self, flown, compiled) -> tuple[float, ...]:
         from .preview_kernel import QUIET_FRACTION, preview_brackets, quiet_window
@@ -436,10 +470,13 @@ def feasibility_report(scenario, spec, envelope: VehicleEnvelope, tp: float | No
       on an envelope-limited model of the vehicles (speed and acceleration limits, the
       inner velocity loop as a first-order lag).
 
-    ``feasible`` is true iff reach_time <= T_p, (1 + FEASIBILITY_MARGIN) times the
+    ``feasible`` is true iff reach_time <= T_p, (1 + ``margin``) times the
     larger of ``predicted_settling`` and ``predicted_settling_slow`` (the preview with
     the attitude lag times SLOW_LAG) is <= T_p, and the collision-avoidance filter is on
-    (``collision_avoidance``: the preview cannot foresee contacts). ``min_feasible_tp``
+    (``collision_avoidance``: the preview cannot foresee contacts). ``margin`` is
+    FEASIBILITY_MARGIN, or on paced references PACED_MARGIN, PACED_MARGIN_LIMITED where the
+    preview's commands rode the speed limit (``speed_limited``, the share of its periods).
+    ``min_feasible_tp``
     is the smallest T_p for which the verdict would say feasible from this start (inf
     when the preview never settles, or without the filter). Where T_p is feasible it
     costs nothing more; where it is not, the ptf gains of the candidate T_p need their
@@ -466,18 +503,25 @@ def feasibility_report(scenario, spec, envelope: VehicleEnvelope, tp: float | No
     brackets = preview.settling(tp)
     periods = preview.periods
     predicted, worst = brackets[0], max(brackets)
-    factor = 1.0 + FEASIBILITY_MARGIN
+    margin, limited = preview.margin(), preview.speed_limited
+    factor = 1.0 + margin
     min_tp = max(reach.min_tp, factor * worst) if guarded else math.inf
     if spec.kind == "ptf" and tp is not None and math.isfinite(min_tp) and min_tp > tp:
         # the ptf gains depend on T_p: confirm the candidate with its own preview (a
         # T_p above the requested one only makes the gains smaller, so this is only
         # needed where the requested T_p is infeasible)
-        min_tp = max(min_tp, factor * max(preview.settling(min_tp))) if min_feasible_tp else None
+        if min_feasible_tp:
+            slow = max(preview.settling(min_tp))
+            min_tp = max(min_tp, (1.0 + preview.margin()) * slow)
+        else:
+            min_tp = None
     d = reach.to_dict()
     d["reach_time"] = d.pop("min_tp")
     d["predicted_settling"] = predicted
     d["predicted_settling_slow"] = worst
-    d["margin"] = FEASIBILITY_MARGIN
+    d["margin"] = margin
+    if spec.realisation == "paced" and limited is not None:
+        d["speed_limited"] = limited
     d["min_feasible_tp"] = None if min_tp is None else float(min_tp)
     d["collision_avoidance"] = guarded
     if spec.safety == "cbf" and problem is not None:  # (the entry is there only where the filter is off its rules)
