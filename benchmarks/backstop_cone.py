@@ -71,6 +71,7 @@ class ConeAdapter:
         self.t_cone = 0.0
         self.t_ref = 0.0
         self.modified = 0
+        self.ref_modified = 0
         self.infeasible = 0
         self.report = None
 
@@ -84,6 +85,7 @@ class ConeAdapter:
         if self.timing:
             self.ref(p, v_nom, v0, anchor)
             self.t_ref += time.perf_counter() - t1
+            self.ref_modified += int(self.ref.report.modified.any())
         self.t_cone += t1 - t0
         self.calls += 1
         self.modified += int(self.cone.report.modified.any())
@@ -135,7 +137,7 @@ def fly(scenario, make_filter):
            "min_hull": None if s.vehicles is None else s.vehicles.min_hull_separation}
     if ad is not None:
         rec.update(calls=ad.calls, t_cone=ad.t_cone, t_ref=ad.t_ref, modified=ad.modified,
-                   infeasible=ad.infeasible)
+                   ref_modified=ad.ref_modified, infeasible=ad.infeasible)
     return rec
 
 
@@ -160,7 +162,9 @@ def summarise(name, recs):
     line = {"config": name, "n": len(recs), "settled_by_tp": settled, "failed": len(failed),
             "contacts": int(sum(1 for r in failed if r["reason"] and "contact" in r["reason"].lower()
                                 or r.get("collision"))),
-            "settle_p50": float(np.percentile(fin, 50)), "settle_p90": float(np.percentile(fin, 90)),
+            # an order statistic (no interpolation), so that a start that never settles counts as inf
+            "settle_p50": float(np.percentile(fin, 50, method="higher")),
+            "settle_p90": float(np.percentile(fin, 90, method="higher")),
             "hull_min": float(np.nanmin(hull)), "hull_p10": float(np.nanpercentile(hull, 10)),
             "reasons": sorted({(r["reason"] or "")[:80] for r in failed})}
     if "calls" in recs[0]:
@@ -168,6 +172,7 @@ def summarise(name, recs):
         line.update(us_cone=1e6 * sum(r["t_cone"] for r in recs) / calls,
                     us_present_numpy=1e6 * sum(r["t_ref"] for r in recs) / calls,
                     binding_share=sum(r["modified"] for r in recs) / calls,
+                    present_binding_share=sum(r["ref_modified"] for r in recs) / calls,
                     infeasible=sum(r["infeasible"] for r in recs))
     return line
 
