@@ -333,6 +333,15 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
 PLAN_MARGIN = 1.1
 
 
+#: Vertically the paced plan keeps this many times the filter's vertical spacing D / s between
+#: a pair that passes one above the other. The filter lets a pair pass at D / s (0.575 m on
+#: the X2: the hulls' reach at the tilt limit and the wake's overshoot, nothing more), and
+#: the vehicles fly up to 0.32 m off their plan vertically in the hardest tuning flights
+#: (seed 2, T_p = 4 s): 0.575 + 0.32 = 0.9 m, 1.5 times D / s. Without it a pair of the
+#: first validation seed (29) passed 0.674 m apart vertically with 1.4 cm between hulls.
+PLAN_VERTICAL = 1.5
+
+
 #: The share of the speed limits and of the tilt's acceleration the paced paths may plan with, relative to the
 #: leader (the rest is the tracking layer's, to catch up, and the leader's own motion's).
 PACE_SPEED_SHARE = 0.7
@@ -351,7 +360,9 @@ def _plan_against(flown: Flown, vehicles, accel_max: float | None, inner_bandwid
             tr.accel_limit = PACE_SPEED_SHARE * accel_max
     if flown.safety is not None:
         tr.distance = PLAN_MARGIN * flown.safety.distance
-        tr.metric = np.array([1.0, 1.0, flown.safety.vertical_scale ** 2])
+        # vertically the plan keeps PLAN_VERTICAL times the filter's own spacing D / s
+        s_plan = flown.safety.vertical_scale * PLAN_MARGIN / PLAN_VERTICAL
+        tr.metric = np.array([1.0, 1.0, s_plan ** 2])
     flown.flown["pacing"] = tr.plan  # filled in at the flight's first law period
 
 
