@@ -125,9 +125,14 @@ def recommended_kappa(bandwidth: float) -> float:
     bandwidth : float
         Bandwidth omega_v of the velocity loop [rad/s].
     """
+    return _per_bandwidth(bandwidth, 0.4)
+
+
+def _per_bandwidth(bandwidth: float, ratio: float) -> float:
+    """ratio * bandwidth, for a bandwidth omega_v > 0 [rad/s]."""
     if not bandwidth > 0:
         raise ValueError(f"bandwidth = {bandwidth:g} must be > 0 rad/s")
-    return 0.4 * bandwidth
+    return ratio * bandwidth
 
 
 #: kappa / omega_v of a filter anchored at the pair's planned velocities (see
@@ -150,14 +155,9 @@ def recommended_plan_kappa(bandwidth: float) -> float:
     :func:`recommended_kappa`: the two-layer realisation collided in 13 of the same 60 starts
     at 1.08 omega_v.
 
-    Parameters
-    ----------
-    bandwidth : float
-        Bandwidth omega_v of the velocity loop [rad/s].
+    ``bandwidth`` is omega_v [rad/s], as for :func:`recommended_kappa`.
     """
-    if not bandwidth > 0:
-        raise ValueError(f"bandwidth = {bandwidth:g} must be > 0 rad/s")
-    return PLAN_KAPPA_RATIO * bandwidth
+    return _per_bandwidth(bandwidth, PLAN_KAPPA_RATIO)
 
 
 def recommended_distance(

@@ -383,3 +383,20 @@ def record_segment_exits(monkeypatch) -> list:
 
     monkeypatch.setattr(flight_kernel.Segments, "fly", fly)
     return seen
+
+
+@functools.lru_cache(maxsize=None)
+def _sweep_plan(path: str):
+    from ptf_mujoco.sweep.run import load_sweep
+
+    return load_sweep(path).plan
+
+
+def fly_sweep_start(path, sample: int, graph: str):
+    """Start ``sample`` of a sweep file, flown on ``graph`` in MuJoCo: (scenario, ControllerRun)."""
+    from ptf_mujoco.flight.runner import make_plant, run_controller
+
+    plan = _sweep_plan(str(path))
+    group = next(g for g in plan.groups if g.graph == graph)
+    sc = plan.scenario(sample, group)
+    return sc, run_controller(sc, sc.controllers[0], make_plant(sc))

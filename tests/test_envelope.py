@@ -13,10 +13,10 @@ flight did not deliver.
 
 from __future__ import annotations
 
-from functools import lru_cache
 from pathlib import Path
 
 import pytest
+from conftest import fly_sweep_start
 
 from ptf_mujoco.flight.runner import make_plant, run_controller
 from ptf_mujoco.sweep.run import load_sweep
@@ -24,23 +24,15 @@ from ptf_mujoco.sweep.run import load_sweep
 SWEEP = Path(__file__).resolve().parent / "data" / "envelope_regression.toml"
 
 
-@lru_cache(maxsize=None)
 def _plan():
     return load_sweep(SWEEP).plan
-
-
-def _fly(sample: int, graph: str):
-    plan = _plan()
-    group = next(g for g in plan.groups if g.graph == graph)
-    sc = plan.scenario(sample, group)
-    return sc, run_controller(sc, sc.controllers[0], make_plant(sc))
 
 
 @pytest.mark.parametrize("graph", ["base", "path"])
 @pytest.mark.parametrize("sample", range(20))
 def test_unseen_start_settles_by_tp_without_contact(sample, graph):
     """Settled by T_p, held within settle_tol, no contact: every start, both graphs."""
-    sc, run = _fly(sample, graph)
+    sc, run = fly_sweep_start(SWEEP, sample, graph)
     s = run.summary()
     assert s["status"] == "ok", s.get("reason")  # a collision would be status failed, reason "collision: ..."
     assert s["tp"] == sc.controllers[0].tp

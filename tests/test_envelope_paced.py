@@ -13,33 +13,18 @@ it would call feasible, is no earlier than the flight's own settling time.
 
 from __future__ import annotations
 
-from functools import lru_cache
 from pathlib import Path
 
 import pytest
-
-from ptf_mujoco.flight.runner import make_plant, run_controller
-from ptf_mujoco.sweep.run import load_sweep
+from conftest import fly_sweep_start
 
 SWEEP = Path(__file__).resolve().parent / "data" / "envelope_paced_regression.toml"
-
-
-@lru_cache(maxsize=None)
-def _plan():
-    return load_sweep(SWEEP).plan
-
-
-def _fly(sample: int, graph: str):
-    plan = _plan()
-    group = next(g for g in plan.groups if g.graph == graph)
-    sc = plan.scenario(sample, group)
-    return sc, run_controller(sc, sc.controllers[0], make_plant(sc))
 
 
 @pytest.mark.parametrize("graph", ["base", "path"])
 @pytest.mark.parametrize("sample", range(20))
 def test_unseen_start_settles_by_the_paced_tp_without_contact(sample, graph):
-    sc, run = _fly(sample, graph)
+    sc, run = fly_sweep_start(SWEEP, sample, graph)
     s = run.summary()
     assert s["status"] == "ok", s.get("reason")
     assert s["tp"] == sc.controllers[0].tp
