@@ -110,6 +110,23 @@ def _envelope_start(rng, n=6):
     return np.array(pts)
 
 
+def dense_worst(t_arrive, rel, slots, bumps, w):
+    """The closest any closing pair comes, away from its starts and slots, on a 2001-sample
+    grid: the paths and velocities written out here, not the planner's own code."""
+    tau = np.linspace(0, 1, 2001)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = 30 * tau**2 * (1 - tau) ** 2 / t_arrive
+    lever = 4 * s * (1 - s)
+    p = (1 - s)[:, None, None] * rel + s[:, None, None] * slots + lever[:, None, None] * bumps
+    v = ds[:, None, None] * (slots - rel + (4 * (1 - 2 * s))[:, None, None] * bumps)
+    r, rv = p[:, :, None] - p[:, None], v[:, :, None] - v[:, None]
+    d = np.sqrt(np.einsum("...k,k,...k->...", r, w, r))
+    closing = np.einsum("...k,k,...k->...", r, w, rv) < 0
+    live = (lever >= MIN_LEVER)[:, None, None] & closing
+    iu = np.triu_indices(len(rel), 1)
+    return np.where(live, d, np.inf)[:, iu[0], iu[1]].min()
+
+
 def test_the_planned_paths_keep_every_closing_pair_outside_the_distance():
     # 40 starts of a seed of their own; an independent dense check (2001 samples, the paths
     # written out here) of what the planner promises: wherever a pair closes in, away from the
@@ -125,18 +142,7 @@ def test_the_planned_paths_keep_every_closing_pair_outside_the_distance():
         rel = _envelope_start(rng)
         bumps, conflicts, left = plan_via_points(4.2, rel, slots, dist, w)
         assert np.all(bumps[0] == 0.0)  # the leader keeps its path
-        tau = np.linspace(0, 1, 2001)
-        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-        ds = 30 * tau**2 * (1 - tau) ** 2
-        lever = 4 * s * (1 - s)
-        p = (1 - s)[:, None, None] * rel + s[:, None, None] * slots + lever[:, None, None] * bumps
-        v = ds[:, None, None] * (slots - rel + (4 * (1 - 2 * s))[:, None, None] * bumps)
-        r, rv = p[:, :, None] - p[:, None], v[:, :, None] - v[:, None]
-        d = np.sqrt(np.einsum("...k,k,...k->...", r, w, r))
-        closing = np.einsum("...k,k,...k->...", r, w, rv) < 0
-        live = (lever >= MIN_LEVER)[:, None, None] & closing
-        iu = np.triu_indices(7, 1)
-        worst = np.where(live, d, np.inf)[:, iu[0], iu[1]].min()
+        worst = dense_worst(4.2, rel, slots, bumps, w)
         if left == 0:
             cleared += 1
             # the planner samples 201 points; between them a closing pair moves at most

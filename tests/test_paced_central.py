@@ -4,7 +4,7 @@ the paced controller's ``deconfliction`` option."""
 import numpy as np
 import pytest
 from conftest import hexagon_offsets, write_toml
-from test_paced import _envelope_start
+from test_paced import _envelope_start, dense_worst
 
 from ptf_controllers.paced import (
     MIN_LEVER,
@@ -18,23 +18,6 @@ from ptf_mujoco.scenario import load_scenario
 
 W = np.array([1.0, 1.0, 1.914**2])  # the X2's filter metric under hexagon_case1 (s = 1.91)
 DIST = 1.1 * 1.1  # 1.1 x the filter's D = 1.1 m
-
-
-def _dense_worst(t_arrive, rel, slots, bumps, w):
-    """The closest any closing pair comes, away from its starts and slots, on a 2001-sample
-    grid: the paths and velocities written out here, not the planner's own code."""
-    tau = np.linspace(0, 1, 2001)
-    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-    ds = 30 * tau**2 * (1 - tau) ** 2 / t_arrive
-    lever = 4 * s * (1 - s)
-    p = (1 - s)[:, None, None] * rel + s[:, None, None] * slots + lever[:, None, None] * bumps
-    v = ds[:, None, None] * (slots - rel + (4 * (1 - 2 * s))[:, None, None] * bumps)
-    r, rv = p[:, :, None] - p[:, None], v[:, :, None] - v[:, None]
-    d = np.sqrt(np.einsum("...k,k,...k->...", r, w, r))
-    closing = np.einsum("...k,k,...k->...", r, w, rv) < 0
-    live = (lever >= MIN_LEVER)[:, None, None] & closing
-    iu = np.triu_indices(len(rel), 1)
-    return np.where(live, d, np.inf)[:, iu[0], iu[1]].min()
 
 
 def test_the_centralised_plan_clears_every_closing_pair_and_is_no_larger_than_the_distributed():
@@ -60,7 +43,7 @@ def test_the_centralised_plan_clears_every_closing_pair_and_is_no_larger_than_th
         assert np.all(bumps[0] == 0.0)  # the leader keeps its path
         assert np.linalg.norm(bumps, axis=1).max() <= 3.0 + 1e-6
         if left == 0:
-            assert _dense_worst(4.2, rel, slots, bumps, W) >= DIST - 0.06
+            assert dense_worst(4.2, rel, slots, bumps, W) >= DIST - 0.06
         if dist_left == 0:
             assert left == 0
             assert np.sum(bumps**2) <= np.sum(dist_bumps**2) + 1e-12
