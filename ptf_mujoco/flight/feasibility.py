@@ -136,8 +136,8 @@ def predict_settling(
     disturbance. The result
     is the first time after which max_i |xi_i| stays <= settle_tol (inf if not within
     ``horizon``), checked against the simulation over the envelope sweep. ``stats``, a dict,
-    receives ``speed_limited``: the share of law periods in which some follower's command
-    is at the horizontal speed limit (at least SPEED_LIMITED_AT of it).
+    receives ``speed_limited``: how long some follower's command is at the horizontal speed
+    limit (at least SPEED_LIMITED_AT of it) [s], summed over the law periods.
     """
     n_steps = int(round(horizon / dt))
     t = np.arange(n_steps + 1) * dt
@@ -185,7 +185,7 @@ def predict_settling(
             v[:, 2] -= h * wake
             p += h * v
     if stats is not None:
-        stats["speed_limited"] = limited / max(n_steps, 1)
+        stats["speed_limited"] = limited * dt
     err = np.sqrt(sq)  # sqrt is monotone and correctly rounded: sqrt of the max = max of the sqrts
     above = np.flatnonzero(err > settle_tol)
     if above.size == 0:
@@ -201,8 +201,8 @@ def predict_settling(
 FEASIBILITY_MARGIN = 0.2
 #: The margins of the paced realisation (its preview flies the same plan as the vehicles, so
 #: it errs less): PACED_MARGIN where the previewed commands stay inside the speed set,
-#: PACED_MARGIN_LIMITED where they ride its limit in more than SPEED_LIMITED_SHARE of the law
-#: periods (the vehicles then fly at the edge of their envelope, where the large tilt
+#: PACED_MARGIN_LIMITED where they ride its limit for longer than SPEED_LIMITED_TIME (the
+#: vehicles then fly at the edge of their envelope, where the large tilt
 #: reversals that the point-mass preview leaves out make them overshoot). Set on 100 starts
 #: of a tuning seed (2) at T_p = 4 and 5 s as the smallest round margins above every start's
 #: ratio of flown to previewed settling time: at most 1.152 where the commands stayed inside
@@ -212,8 +212,9 @@ PACED_MARGIN = 0.16
 PACED_MARGIN_LIMITED = 0.28
 #: A command is at the speed limit from this share of it on [-].
 SPEED_LIMITED_AT = 0.98
-#: ... and a preview rides the limit when more than this share of its law periods do [-].
-SPEED_LIMITED_SHARE = 0.05
+#: ... and a preview rides the limit when its commands are there for longer than this [s]:
+#: 5 % of the 7 s tuning previews.
+SPEED_LIMITED_TIME = 0.35
 #: The slow bracket of the preview: the attitude loop's lag times this factor. A
 #: first-order lag at the loop's -3 dB bandwidth leaves out the phase of the rotor lag
 #: and the sample hold; the verdict must hold for the slower reduction too.
@@ -368,7 +369,7 @@ class Preview:
         self.dt = envelope.dt
         self.n_steps = int(round(horizon / self.dt))
         self._tables = None
-        self.speed_limited = None  # share of the last numpy preview's periods at the speed limit
+        self.speed_limited = None  # how long the last numpy preview's commands rode the speed limit [s]
         self.backend = "numpy"  # of the last call
         self.periods = self.n_steps + 1  # law periods the last call previewed (per bracket)
 
@@ -404,7 +405,7 @@ class Preview:
         PACED_MARGIN (PACED_MARGIN_LIMITED where its commands rode the speed limit)."""
         if self.spec.realisation != "paced" or self.speed_limited is None:
             return FEASIBILITY_MARGIN
-        return PACED_MARGIN_LIMITED if self.speed_limited > SPEED_LIMITED_SHARE else PACED_MARGIN
+        return PACED_MARGIN_LIMITED if self.speed_limited > SPEED_LIMITED_TIME else PACED_MARGIN
 
     def _compiled(self, flown, compiled) -> tuple[float, ...]:
         from .preview_kernel import QUIET_FRACTION, preview_brackets, quiet_window
@@ -475,7 +476,7 @@ def feasibility_report(scenario, spec, envelope: VehicleEnvelope, tp: float | No
     the attitude lag times SLOW_LAG) is <= T_p, and the collision-avoidance filter is on
     (``collision_avoidance``: the preview cannot foresee contacts). ``margin`` is
     FEASIBILITY_MARGIN, or on paced references PACED_MARGIN, PACED_MARGIN_LIMITED where the
-    preview's commands rode the speed limit (``speed_limited``, the share of its periods).
+    preview's commands rode the speed limit (``speed_limited``: for how long [s]).
     ``min_feasible_tp``
     is the smallest T_p for which the verdict would say feasible from this start (inf
     when the preview never settles, or without the filter). Where T_p is feasible it
