@@ -377,8 +377,8 @@ class PacedTracking(ReferenceTracking):
         #: ... the largest vertical speed [m/s] and horizontal acceleration [m/s^2] likewise.
         self.vspeed_limit = None
         self.accel_limit = None
-        #: How far ahead the time law's velocity is fed forward [s]: the velocity loop's lag
-        #: (the first moment of its step response, ``VehicleEnvelope.velocity_lag``); 0: none.
+        #: How far ahead the time law's velocity is fed forward [s]: the velocity loop's lag at
+        #: its bandwidth, 1 / omega_v (set by the realisation); 0: none.
         self.lead = 0.0
         self.offsets = np.asarray(offsets, dtype=float)
         self.distance = None if distance is None else float(distance)
@@ -469,8 +469,8 @@ class PacedTracking(ReferenceTracking):
         r = self.r.copy()  # advance() moves the references in place
         self.advance(t, dt, p0, law, bridge)
         # the time law's velocity ``lead`` ahead: the velocity loop answers a smooth command
-        # that much late (the first moment of its step response), so the vehicles are on
-        # q_i, not behind it, when the time law ends
+        # about that much late (1 / omega_v), so the vehicles are on q_i, not behind it, when
+        # the time law ends
         lead = self.lead
         self.pace_velocity = (self.time_law(t + dt + lead) - self.time_law(t + lead)) / dt
         return (self.r - r) / dt + self.pace_velocity + correction

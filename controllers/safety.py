@@ -193,6 +193,28 @@ def recommended_distance(
     return math.ceil(d * 10.0 - 1e-9) / 10.0
 
 
+def default_sensing_range(distance: float, kappa: float, vertical_scale: float, speed_max: float,
+                          vspeed_max: float) -> float:
+    """The centre distance beyond which no barrier row at rate ``kappa`` can bind for any command
+    in the speed set (and a leader no faster) [m]: kappa (d^2 - D^2) / (4 d) = ||S v||_max in
+    the scaled metric, then back from ||S r|| to ||r||."""
+    vmax = math.hypot(speed_max, vertical_scale * vspeed_max)
+    # root of kappa d^2 - 4 vmax d - kappa D^2 = 0
+    kd = kappa * distance
+    d_scaled = (2 * vmax + math.sqrt(4 * vmax**2 + kd**2)) / kappa
+    return d_scaled / min(1.0, vertical_scale)
+
+
+def check_polygon_and_deadlock(sides, deadlock_angle_deg: float, deadlock_bias: float) -> None:
+    """The speed polygon's and the right-hand rule's arguments of a filter (ValueError if bad)."""
+    if not (isinstance(sides, int) and sides >= 4 and sides % 2 == 0):
+        raise ValueError(f"sides = {sides!r} must be an even int >= 4")
+    if not 0 < deadlock_angle_deg < 90:
+        raise ValueError(f"deadlock_angle_deg = {deadlock_angle_deg:g} must be in (0, 90)")
+    if not deadlock_bias >= 0:
+        raise ValueError(f"deadlock_bias = {deadlock_bias:g} must be >= 0 m/s")
+
+
 @dataclass
 class SafetyReport:
     """Diagnostics of one filter call.
@@ -361,14 +383,9 @@ class SafetyFilter:
             raise ValueError(f"vertical_scale = {vertical_scale:g} must be > 0")
         if not (speed_max > 0 and vspeed_max > 0):
             raise ValueError(f"speed_max = {speed_max:g}, vspeed_max = {vspeed_max:g} must be > 0 m/s")
-        if not (isinstance(sides, int) and sides >= 4 and sides % 2 == 0):
-            raise ValueError(f"sides = {sides!r} must be an even int >= 4")
-        if not 0 < deadlock_angle_deg < 90:
-            raise ValueError(f"deadlock_angle_deg = {deadlock_angle_deg:g} must be in (0, 90)")
+        check_polygon_and_deadlock(sides, deadlock_angle_deg, deadlock_bias)
         if not 0 <= deadlock_stall <= 1:
             raise ValueError(f"deadlock_stall = {deadlock_stall:g} must be in [0, 1]")
-        if not deadlock_bias >= 0:
-            raise ValueError(f"deadlock_bias = {deadlock_bias:g} must be >= 0 m/s")
         if not (0 <= escape_stall <= 1 and escape_bias >= 0):
             raise ValueError(
                 f"escape_stall = {escape_stall:g} must be in [0, 1], escape_bias = {escape_bias:g} >= 0 m/s"
@@ -391,11 +408,8 @@ class SafetyFilter:
         self._w = np.array([1.0, 1.0, self.vertical_scale**2])
         self._scaled = self.vertical_scale != 1.0
         if sensing_range is None:
-            vmax = math.hypot(self.speed_max, self.vertical_scale * self.vspeed_max)
-            # root of kappa d^2 - 4 vmax d - kappa D^2 = 0, then back from ||S r|| to ||r||
-            kd = self.kappa * self.distance
-            d_scaled = (2 * vmax + math.sqrt(4 * vmax**2 + kd**2)) / self.kappa
-            sensing_range = d_scaled / min(1.0, self.vertical_scale)
+            sensing_range = default_sensing_range(self.distance, self.kappa, self.vertical_scale,
+                                                  self.speed_max, self.vspeed_max)
         if not sensing_range > self.distance:
             raise ValueError(f"sensing_range = {sensing_range:g} must be > distance = {self.distance:g} m")
         self.sensing_range = float(sensing_range)

@@ -112,7 +112,7 @@ import math
 import daqp
 import numpy as np
 
-from .safety import _DAQP_OK, SafetyReport
+from .safety import _DAQP_OK, SafetyReport, check_polygon_and_deadlock, default_sensing_range
 
 _INF = math.inf
 
@@ -172,12 +172,7 @@ class ConeFilter:
                           ("vspeed_max", vspeed_max), ("min_speed", min_speed), ("fallback_weight", fallback_weight)):
             if not (val > 0 and math.isfinite(val)):
                 raise ValueError(f"{name} = {val!r} must be finite and > 0")
-        if not (isinstance(sides, int) and sides >= 4 and sides % 2 == 0):
-            raise ValueError(f"sides = {sides!r} must be an even int >= 4")
-        if not 0 < deadlock_angle_deg < 90:
-            raise ValueError(f"deadlock_angle_deg = {deadlock_angle_deg:g} must be in (0, 90)")
-        if not deadlock_bias >= 0:
-            raise ValueError(f"deadlock_bias = {deadlock_bias:g} must be >= 0 m/s")
+        check_polygon_and_deadlock(sides, deadlock_angle_deg, deadlock_bias)
         self.distance = float(distance)
         self.tau = float(tau)
         self.kappa_cone = float(kappa_cone)
@@ -192,11 +187,9 @@ class ConeFilter:
         self.fallback_weight = float(fallback_weight)
         self.tol = float(tol)
         self._s = np.array([1.0, 1.0, self.vertical_scale])
-        if sensing_range is None:  # the distance filter's rule (safety.SafetyFilter), at the smaller rate
-            k = min(self.kappa, self.kappa_cone)
-            vmax = math.hypot(self.speed_max, self.vertical_scale * self.vspeed_max)
-            d_scaled = (2 * vmax + math.sqrt(4 * vmax**2 + (k * self.distance) ** 2)) / k
-            sensing_range = d_scaled / min(1.0, self.vertical_scale)
+        if sensing_range is None:  # the distance filter's rule, at the smaller rate
+            sensing_range = default_sensing_range(self.distance, min(self.kappa, self.kappa_cone),
+                                                  self.vertical_scale, self.speed_max, self.vspeed_max)
         if not sensing_range > self.distance:
             raise ValueError(f"sensing_range = {sensing_range:g} must be > distance = {self.distance:g} m")
         self.sensing_range = float(sensing_range)

@@ -93,11 +93,14 @@ def test_a_sensed_run_flies_compiled_and_gives_the_python_runs_bits(preset, monk
 
 
 @no_jit
-def test_a_sensed_run_across_plan_tables_and_with_loss_gives_the_same_bits(monkeypatch):
+@pytest.mark.parametrize("imu", ["aided", "constant-velocity"])
+def test_a_sensed_run_across_plan_tables_and_with_loss_gives_the_same_bits(imu, monkeypatch):
     # the plant's least plan block (1024 inner steps, 2.048 s): the compiled periods hand
     # back at its end and Python flies that period through the same localisation state;
-    # and lost fixes (30 %), read from the same table on both paths
-    sc = _scenario(dataclasses.replace(PRESETS["rtk"], loss=0.3, rate=50.0, latency=0.03), duration=2.3)
+    # and lost fixes (30 %), read from the same table on both paths; with the accelerometer
+    # and without it (imu_noise absent: the constant-velocity filter of the fixes)
+    extra = {} if imu == "aided" else {"imu_noise": None}
+    sc = _scenario(dataclasses.replace(PRESETS["rtk"], loss=0.3, rate=50.0, latency=0.03, **extra), duration=2.3)
     from ptf_mujoco.flight import flight_kernel
 
     plant = make_plant(sc)
@@ -121,23 +124,6 @@ def test_a_constant_velocity_run_flies_compiled_and_gives_the_python_runs_bits(p
     _same(fast, slow)
     # every fix but the one still in flight at the end delivered, one sample per vehicle
     assert loc.samples == 7 * int(round(2.5 * PRESETS[preset].rate))
-
-
-@no_jit
-def test_a_constant_velocity_run_with_loss_across_plan_tables_gives_the_same_bits(monkeypatch):
-    # as the aided run above: a hand-back at the plan table's end, 30 % of the fixes lost
-    sc = _scenario(dataclasses.replace(PRESETS["rtk"], loss=0.3, rate=50.0, latency=0.03, imu_noise=None),
-                   duration=2.3)
-    from ptf_mujoco.flight import flight_kernel
-
-    plant = make_plant(sc)
-    plant.REFERENCE_BLOCK = 1024
-    seen = record_segment_exits(monkeypatch)
-    fast = run_controller(sc, sc.controllers[0], plant)
-    monkeypatch.setattr(flight_kernel, "segments_for", lambda *a, **k: None)
-    slow = run_controller(sc, sc.controllers[0], plant)
-    assert flight_kernel.TABLE in seen
-    _same(fast, slow)
 
 
 @pytest.mark.parametrize("aided", [True, False], ids=["inertial", "constant-velocity"])
