@@ -26,7 +26,8 @@ the time law's, the latter taken ``lead`` ahead (1 / omega_v, the velocity loop'
 its bandwidth; the vehicles' velocities follow their commands 0.15-0.24 s late in the
 flights, though the linear b = 1 loop's first moment is zero), never the derivative of a
 measured state. T_a grows where the paths would ask for more than a share of the vehicles'
-speed, climb rate or tilt acceleration relative to the leader (:func:`path_peaks`).
+speed, climb rate or tilt acceleration, their own: the path's plus the leader's planned
+motion, which every follower is told (:func:`path_peaks`, :func:`arrival_time`).
 
 The collision filter takes each follower's half of a pair's barrier relative to the pair's
 planned velocities (``SafetyFilter``'s ``anchor``: v_0 plus each one's time-law velocity,
@@ -78,9 +79,14 @@ def min_jerk_accel(tau) -> np.ndarray:
 
 
 def path_peaks(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, bumps: np.ndarray,
-               samples: int = PLAN_SAMPLES) -> tuple[float, float, float]:
+               samples: int = PLAN_SAMPLES, leader=None) -> tuple[float, float, float]:
     """The paced paths' largest horizontal speed, vertical speed and horizontal acceleration
-    relative to the leader, ([m/s], [m/s], [m/s^2]): they scale as 1 / T_a, 1 / T_a and 1 / T_a^2.
+    ([m/s], [m/s], [m/s^2]).
+
+    Without ``leader`` they are relative to the leader and scale as 1 / T_a, 1 / T_a and
+    1 / T_a^2. With ``leader``, a callable t (S,) -> (velocity (S, 3), acceleration (S, 3))
+    of the leader's planned motion, they are the followers' own (the relative path's plus the
+    leader's), what the vehicles' limits bound.
 
     The acceleration of (1 - s) a + s h + 4 s (1 - s) c is
     s'' (h - a + 4 (1 - 2 s) c) - 8 s'^2 c (time derivatives).
@@ -91,8 +97,42 @@ def path_peaks(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, bumps
     sd = (min_jerk(tau)[1] / t_arrive)[:, None, None]
     s3 = s[:, None, None]
     acc = sdd * (slots - rel_starts + 4.0 * (1.0 - 2.0 * s3) * bumps) - 8.0 * sd * sd * bumps
+    if leader is not None:
+        v0, a0 = leader(tau * t_arrive)
+        vel = vel[:, 1:] + np.asarray(v0, dtype=float)[:, None]  # the followers' rows
+        acc = acc[:, 1:] + np.asarray(a0, dtype=float)[:, None]
     return (float(np.hypot(vel[..., 0], vel[..., 1]).max()), float(np.abs(vel[..., 2]).max()),
             float(np.hypot(acc[..., 0], acc[..., 1]).max()))
+
+
+def arrival_time(t_pace: float, rel_starts: np.ndarray, slots: np.ndarray, bumps: np.ndarray, limits,
+                 leader=None, *, rtol: float = 1e-4) -> float:
+    """The earliest T_a >= ``t_pace`` [s] at which the paced paths keep within ``limits``.
+
+    ``limits`` = (horizontal speed [m/s], vertical speed [m/s], horizontal acceleration
+    [m/s^2]), each None for no limit; ``leader`` as in :func:`path_peaks`. Relative to the
+    leader the peaks scale as 1 / T_a and 1 / T_a^2, so the stretch is exact in one step;
+    with the leader's motion added it is found by bisection to ``rtol``, on the rule that a
+    later arrival asks for no more. Where the leader alone asks for more than a limit no T_a
+    keeps within it, and the latest searched, 4 x ``t_pace``, is returned.
+    """
+    def over(t):
+        peaks = path_peaks(t, rel_starts, slots, bumps, leader=leader)
+        return max([1.0] + [(p / lim) ** (1.0 / e) for p, lim, e in zip(peaks, limits, (1, 1, 2))
+                            if lim is not None])
+
+    stretch = over(t_pace)
+    if stretch <= 1.0 + 1e-12:
+        return float(t_pace)
+    if leader is None:  # speeds scale as 1 / T_a, the acceleration as 1 / T_a^2
+        return float(t_pace * stretch)
+    lo, hi = t_pace, t_pace * stretch
+    while over(hi) > 1.0 + 1e-12 and hi < 4.0 * t_pace:
+        lo, hi = hi, min(2.0 * hi, 4.0 * t_pace)
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if over(mid) > 1.0 + 1e-12 else (lo, mid)
+    return float(hi)
 
 
 def relative_paths(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, bumps: np.ndarray,
@@ -369,14 +409,17 @@ class PacedTracking(ReferenceTracking):
             raise ValueError(f"deconfliction = {deconfliction!r} is not one of {', '.join(DECONFLICTIONS)}")
         self.deconfliction = deconfliction
         self.t_pace = self.t_arrive = float(t_arrive)
-        #: The planned paths' largest horizontal speed relative to the leader [m/s]; T_a grows
-        #: where they would exceed it (None: no limit). The leader's own speed is not taken off:
-        #: the vehicles start at rest whatever its plan says, so the flight and the verdict's
-        #: preview (whose leader flies its plan from the start) would plan differently.
+        #: The planned paths' largest horizontal speed [m/s] (the followers' own with
+        #: ``leader_plan``, else relative to the leader); T_a grows where they would exceed it
+        #: (None: no limit).
         self.speed_limit = None
         #: ... the largest vertical speed [m/s] and horizontal acceleration [m/s^2] likewise.
         self.vspeed_limit = None
         self.accel_limit = None
+        #: The leader's planned motion, t (S,) -> (velocity (S, 3), acceleration (S, 3)): with it the
+        #: limits bound the followers' own speeds and acceleration (path plus leader), without it
+        #: the paths relative to the leader.
+        self.leader_plan = None
         #: How far ahead the time law's velocity is fed forward [s]: the velocity loop's lag at
         #: its bandwidth, 1 / omega_v (set by the realisation); 0: none.
         self.lead = 0.0
@@ -414,32 +457,30 @@ class PacedTracking(ReferenceTracking):
         central = self.deconfliction == "centralised"
         info: dict = {}
         clock = time.perf_counter()
-        for _ in range(4):
-            if plan3 and central:
-                bumps, conflicts, left = plan_via_points_centralised(self.t_arrive, rel, slots, self.distance,
-                                                                     self.metric, info=info)
-                self.bumps = bumps[1:]
-            elif plan3:
-                bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
-                self.bumps = bumps[1:]
-            if dim != 3 or all(x is None for x in limits):
-                break
-            peaks = path_peaks(self.t_arrive, rel, slots, np.vstack([np.zeros(dim), self.bumps]))
-            # speeds scale as 1 / T_a, the acceleration as 1 / T_a^2
-            stretch = max([1.0] + [(p / lim) ** (1.0 / e) for p, lim, e in zip(peaks, limits, (1, 1, 2))
-                                   if lim is not None])
-            if stretch <= 1.0 + 1e-12:
-                break
-            self.t_arrive *= stretch
+        # the plan's geometry does not depend on T_a (its grid is uniform in t / T_a): plan once,
+        # at the pace's arrival time, then stretch T_a to the vehicles' limits
+        if plan3 and central:
+            bumps, conflicts, left = plan_via_points_centralised(self.t_arrive, rel, slots, self.distance,
+                                                                 self.metric, info=info)
+            self.bumps = bumps[1:]
+        elif plan3:
+            bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
+            self.bumps = bumps[1:]
         elapsed = time.perf_counter() - clock
+        if dim == 3 and any(x is not None for x in limits):
+            self.t_arrive = arrival_time(self.t_pace, rel, slots, np.vstack([np.zeros(dim), self.bumps]), limits,
+                                         self.leader_plan)
         self.plan.update(t_arrive=self.t_arrive, t_pace=self.t_pace, lead=self.lead,
+                         # the bounds T_a kept to, on the vehicles' own motion or relative to the leader
+                         path_limits=[None if x is None else float(x) for x in limits],
+                         limits_frame="own" if self.leader_plan is not None else "leader",
                          deconfliction=self.deconfliction if plan3 else "none",
                          planning_distance=self.distance, conflicts=[list(c) for c in conflicts],
                          conflicts_left=left, max_via_point=float(np.linalg.norm(self.bumps, axis=1).max()))
         if plan3:
             # the plan's size: sum |c_k| [m], and how much longer the planned paths relative to
             # the leader are than straight lines, summed over the followers [m]; the planner's
-            # wall-clock time (every pass of the arrival loop) [s], a record, not a result
+            # wall-clock time [s], a record, not a result
             self.plan.update(via_point_total=float(np.linalg.norm(self.bumps, axis=1).sum()),
                              extra_length=float(extra_length(rel, slots, np.vstack([np.zeros(dim), self.bumps])
                                                              ).sum()),

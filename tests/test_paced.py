@@ -11,6 +11,7 @@ from ptf_controllers.graph import Topology
 from ptf_controllers.paced import (
     MIN_LEVER,
     PacedTracking,
+    arrival_time,
     closing_clearance,
     min_jerk,
     min_jerk_accel,
@@ -64,6 +65,69 @@ def test_the_arrival_stretches_to_the_vehicles_limits():
         tr.reset(np.array([[8.0, 0.0, 3.0]]))
         tr(0.0, 0.01, np.array([[8.0, 0.0, 3.0]]), np.array([0.0, 0.0, 3.0]))
         assert tr.t_arrive == pytest.approx(want, rel=2e-3), (speed, accel)
+
+
+def _steady(v0, a0=(0.0, 0.0, 0.0)):
+    """A leader's plan of constant velocity v0 [m/s] (and acceleration a0 [m/s^2]), as path_peaks takes it."""
+    return lambda t: (np.broadcast_to(np.asarray(v0, float), (len(t), 3)),
+                      np.broadcast_to(np.asarray(a0, float), (len(t), 3)))
+
+
+def test_the_arrival_counts_the_leaders_motion():
+    # One follower 8 m behind its slot along x: relative to the leader its speed peaks at
+    # 15/8 * 8 / T_a = 15 / T_a (tau = 1/2, on the planner's grid). Its own speed is that plus
+    # the leader's: with a 4.2 m/s limit and the leader at 1.5 m/s the same way, 15 / T_a + 1.5
+    # = 4.2 gives T_a = 15 / 2.7 = 5.556 s; the leader at 1.5 m/s the other way leaves
+    # max(1.5, 15 / T_a - 1.5) = 4.2, T_a = 15 / 5.7 = 2.632 s; relative to the leader alone,
+    # 15 / 4.2 = 3.571 s. The bisection stops within rtol = 1e-4 of the arrival.
+    a = np.array([[0, 0, 0], [-8.0, 0.0, 0.0]])
+    h = np.zeros((2, 3))
+    c = np.zeros((2, 3))
+    limits = (4.2, None, None)
+    assert arrival_time(2.4, a, h, c, limits) == pytest.approx(15 / 4.2, rel=1e-12)
+    assert arrival_time(2.4, a, h, c, limits, _steady((1.5, 0, 0))) == pytest.approx(15 / 2.7, rel=2e-4)
+    assert arrival_time(2.4, a, h, c, limits, _steady((-1.5, 0, 0))) == pytest.approx(15 / 5.7, rel=2e-4)
+    # the leader's acceleration adds to the path's: 10/sqrt(3) * 8 / T_a^2 + 1 = 3 m/s^2 along x
+    acc = (None, None, 3.0)
+    assert arrival_time(2.4, a, h, c, acc, _steady((0, 0, 0), (1.0, 0, 0))) == pytest.approx(
+        np.sqrt(10 / np.sqrt(3) * 8 / 2.0), rel=2e-4)
+    # a start that asks nothing arrives at the pace's time; a leader faster than the limit
+    # leaves no arrival within the limit: the latest one searched, 4 x the pace's
+    assert arrival_time(2.4, a, a, c, limits, _steady((1.5, 0, 0))) == 2.4
+    assert arrival_time(2.4, a, h, c, limits, _steady((5.0, 0, 0))) == pytest.approx(4 * 2.4)
+
+
+def test_the_flown_plan_keeps_the_vehicles_own_speeds_within_their_share():
+    # hexagon_paced from random envelope starts: the planned paths plus the leader's planned
+    # velocity keep within realise.PACE_SPEED_SHARE (0.9) of the speed, climb and tilt limits
+    # (the same 201-sample grid), and where T_a was stretched one of them is at its share
+    from ptf_mujoco.flight.feasibility import VehicleEnvelope, flown_for
+    from ptf_mujoco.flight.realise import PACE_SPEED_SHARE
+    from ptf_mujoco.flight.runner import make_plant
+
+    base = load_scenario(SCENARIOS / "hexagon_paced.toml")
+    env = VehicleEnvelope.of(make_plant(base))
+    limits = np.array([env.speed_max, env.vspeed_max, env.accel_max]) * PACE_SPEED_SHARE
+    rng = np.random.default_rng(11)
+    stretched = 0
+    for _ in range(6):
+        sc = dataclasses.replace(base, follower_positions=base.leader_position + _envelope_start(rng)[1:])
+        flown = flown_for(sc, sc.controllers[0], env)
+        pb = sc.follower_positions - sc.offsets
+        flown.reset(pb)
+        flown.command(0.0, env.dt, flown.law, pb, sc.leader_position, np.zeros_like(pb), np.zeros(3))
+        tr = flown.tracker
+        rel = np.vstack([np.zeros(3), tr.lead_offset + tr.offsets])
+        slots = np.vstack([np.zeros(3), tr.offsets])
+        bumps = np.vstack([np.zeros(3), tr.bumps])
+        assert tr.plan["limits_frame"] == "own"
+        np.testing.assert_allclose(tr.plan["path_limits"], limits, rtol=1e-12)
+        peaks = np.array(path_peaks(tr.t_arrive, rel, slots, bumps, leader=tr.leader_plan))
+        assert np.all(peaks <= limits * (1 + 1e-9)), (peaks, limits)
+        if tr.t_arrive > tr.t_pace:
+            stretched += 1
+            assert np.max(peaks / limits) >= 1 - 1e-3, peaks / limits  # the bisection's rtol, and the grid
+    assert stretched >= 1  # (T_p = 4.6 s stretches most envelope starts)
 
 
 def test_the_feed_forward_leads_the_time_law_by_the_lead():

@@ -319,7 +319,7 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
     else:
         flown.flown["safety"] = {"mode": "none"}
     if flown.realisation == "paced":
-        _plan_against(flown, scenario.mujoco, accel_max, inner_bandwidth)
+        _plan_against(flown, scenario, accel_max, inner_bandwidth)
     flown.kernel = _command_kernel(flown)
     if flown.kernel is not None:
         flown._offsets_c = np.ascontiguousarray(scenario.offsets, dtype=float)
@@ -342,22 +342,35 @@ PLAN_MARGIN = 1.1
 PLAN_VERTICAL = 1.5
 
 
-#: The share of the speed limits and of the tilt's acceleration the paced paths may plan with, relative to the
-#: leader (the rest is the tracking layer's, to catch up, and the leader's own motion's).
-PACE_SPEED_SHARE = 0.7
+#: The share of the speed limits and of the tilt's acceleration the paced paths may plan with,
+#: the leader's planned motion included (the rest is the tracking layer's, to catch up). Chosen
+#: on 100 starts of the tuning seed (2) at T_p = 4 s: 0.85, 0.9, 0.95 and 1 settled 98, 100, 98
+#: and 98 of them by T_p; 0.9 with the acceleration's share apart at 0.75 or 0.8, 98 and 100.
+PACE_SPEED_SHARE = 0.9
 
 
-def _plan_against(flown: Flown, vehicles, accel_max: float | None, inner_bandwidth: float | None) -> None:
+def _leader_plan(velocity):
+    """t (S,) -> (velocity, acceleration) (S, 3) of a leader's planned velocity signal."""
+    def plan(t):
+        return velocity(t), velocity.derivative(t)
+
+    return plan
+
+
+def _plan_against(flown: Flown, scenario: Scenario, accel_max: float | None, inner_bandwidth: float | None) -> None:
     """Give the paced tracker the filter's metric and its planning distance (none without a
-    filter), the speeds and acceleration it may plan with (``vehicles``: the scenario's
-    [mujoco] table, None on the kinematic plant) and the lead of its feed-forward, 1 / omega_v."""
+    filter), the speeds and acceleration it may plan with (on vehicles: the scenario's
+    [mujoco] table; none on the kinematic plant), the leader's planned motion, which those
+    bound with the paths', and the lead of its feed-forward, 1 / omega_v."""
     tr = flown.tracker
     tr.lead = 0.0 if inner_bandwidth is None else 1.0 / inner_bandwidth
+    vehicles = scenario.mujoco
     if vehicles is not None:
         tr.speed_limit = PACE_SPEED_SHARE * vehicles.speed_max
         tr.vspeed_limit = PACE_SPEED_SHARE * vehicles.vspeed_max
         if accel_max is not None:
             tr.accel_limit = PACE_SPEED_SHARE * accel_max
+        tr.leader_plan = _leader_plan(scenario.leader_velocity)
     if flown.safety is not None:
         tr.distance = PLAN_MARGIN * flown.safety.distance
         # vertically the plan keeps PLAN_VERTICAL times the filter's own spacing D / s

@@ -54,12 +54,13 @@ COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "sensing", "
            "sensing_rate", "status", "reason", "settling_time",
            "settled_by_tp", "max_error_after_tp", "rms_error_after_tp", "detour", "min_separation",
            "min_hull_separation",
-           "feasible", "predicted_settling", "min_feasible_tp", "energy", "rotor_energy", "saturation_fraction",
+           "feasible", "predicted_settling", "predicted_settling_slow", "margin", "speed_limited", "min_feasible_tp",
+           "energy", "rotor_energy", "saturation_fraction",
            "wall_s")
 #: Result columns added after runs.csv was first written. --resume reads a file from
 #: before them (its header is this one without them) with these cells empty; those runs
 #: are not flown again, so their group statistics of these columns count fewer runs.
-ADDED_COLUMNS = ("detour",)
+ADDED_COLUMNS = ("detour", "predicted_settling_slow", "margin", "speed_limited")
 #: Columns that identify a run (the rest are its results).
 KEY_COLUMNS = ("sample", "graph", "tp", "controller", "seed", "faults", "sensing")
 _STATUS = COLUMNS.index("status")
@@ -132,7 +133,9 @@ def row_from_summary(plan: Plan, sample: int, g: Group, s: RunSummary | None, wa
         "min_separation": None if v is None else v.min_separation,
         "min_hull_separation": None if v is None else v.min_hull_separation,
         "feasible": None if s is None else s.feasible,
-        "predicted_settling": feas.get("predicted_settling"), "min_feasible_tp": feas.get("min_feasible_tp"),
+        "predicted_settling": feas.get("predicted_settling"),
+        "predicted_settling_slow": feas.get("predicted_settling_slow"), "margin": feas.get("margin"),
+        "speed_limited": feas.get("speed_limited"), "min_feasible_tp": feas.get("min_feasible_tp"),
         "energy": None if metrics is None else metrics.energy,
         "rotor_energy": None if power is None else power.followers_energy,
         "saturation_fraction": None if v is None else v.saturation_fraction, "wall_s": wall,
