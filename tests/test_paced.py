@@ -127,7 +127,7 @@ def test_the_flown_plan_keeps_the_vehicles_own_speeds_within_their_share():
         if tr.t_arrive > tr.t_pace:
             stretched += 1
             assert np.max(peaks / limits) >= 1 - 1e-3, peaks / limits  # the bisection's rtol, and the grid
-    assert stretched >= 1  # (T_p = 4.6 s stretches most envelope starts)
+    assert stretched >= 1  # (hexagon_paced's T_p = 5 s stretches some envelope starts)
 
 
 def test_the_feed_forward_leads_the_time_law_by_the_lead():

@@ -199,17 +199,19 @@ def predict_settling(
 #: error against the simulated settling time is within this margin over the envelope
 #: sweep (README, "Prescribed time on the vehicles").
 FEASIBILITY_MARGIN = 0.2
-#: The margins of the paced realisation (its preview flies the same plan as the vehicles, so
-#: it errs less): PACED_MARGIN where the previewed commands stay inside the speed set,
-#: PACED_MARGIN_LIMITED where they ride its limit for longer than SPEED_LIMITED_TIME (the
-#: vehicles then fly at the edge of their envelope, where the large tilt
-#: reversals that the point-mass preview leaves out make them overshoot). Set on 100 starts
-#: of a tuning seed (2) at T_p = 4 and 5 s as the smallest round margins above every start's
-#: ratio of flown to previewed settling time: at most 1.152 where the commands stayed inside
-#: the speed set, 1.273 where they rode its limit (19 of the 100 starts at 4 s, 8 at 5 s);
-#: validated on the envelope sweep's seed (README, "Paced references").
-PACED_MARGIN = 0.16
-PACED_MARGIN_LIMITED = 0.28
+#: The margins of the paced realisation (its preview flies the same plan as the vehicles):
+#: PACED_MARGIN where the previewed commands stay inside the speed set, PACED_MARGIN_LIMITED
+#: where they ride its limit for longer than SPEED_LIMITED_TIME (the vehicles then fly at the
+#: edge of their envelope, where the large tilt reversals that the point-mass preview leaves
+#: out make them overshoot). Set on 1000 starts of a tuning seed (2) at T_p = 4 s and 300 at
+#: 5 s as the smallest margins, rounded up to 0.01, above every start's ratio of flown to
+#: previewed (slow bracket) settling time: at most 1.221 where the commands stayed inside the
+#: speed set, 1.325 where they rode its limit (297 of the 998 flights at 4 s that made no
+#: contact, 29 of 300 at 5 s). The first 300 starts alone gave 1.127 and 1.184: the ratio's
+#: tail is long (an overshoot the preview does not see), so the margins come from the larger
+#: set; validated on the envelope sweep's seed (README, "Paced references").
+PACED_MARGIN = 0.23
+PACED_MARGIN_LIMITED = 0.33
 #: A command is at the speed limit from this share of it on [-].
 SPEED_LIMITED_AT = 0.98
 #: ... and a preview rides the limit when its commands are there for longer than this [s]:
