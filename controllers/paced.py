@@ -467,9 +467,9 @@ class PacedTracking(ReferenceTracking):
             bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
             self.bumps = bumps[1:]
         elapsed = time.perf_counter() - clock
+        every = np.vstack([np.zeros(dim), self.bumps])  # the via-points with the leader's row (zero)
         if dim == 3 and any(x is not None for x in limits):
-            self.t_arrive = arrival_time(self.t_pace, rel, slots, np.vstack([np.zeros(dim), self.bumps]), limits,
-                                         self.leader_plan)
+            self.t_arrive = arrival_time(self.t_pace, rel, slots, every, limits, self.leader_plan)
         self.plan.update(t_arrive=self.t_arrive, t_pace=self.t_pace, lead=self.lead,
                          # the bounds T_a kept to, on the vehicles' own motion or relative to the leader
                          path_limits=[None if x is None else float(x) for x in limits],
@@ -482,8 +482,7 @@ class PacedTracking(ReferenceTracking):
             # the leader are than straight lines, summed over the followers [m]; the planner's
             # wall-clock time [s], a record, not a result
             self.plan.update(via_point_total=float(np.linalg.norm(self.bumps, axis=1).sum()),
-                             extra_length=float(extra_length(rel, slots, np.vstack([np.zeros(dim), self.bumps])
-                                                             ).sum()),
+                             extra_length=float(extra_length(rel, slots, every).sum()),
                              planner_time=float(elapsed))
         if plan3 and central:
             self.plan.update(planner_status=info.get("status", ""), planner_rounds=info.get("rounds", 0),

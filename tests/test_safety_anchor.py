@@ -15,6 +15,17 @@ KAPPA = 8.0  # [1/s]
 SCALE = 1.9  # vertical scale of the metric, as the downwash spacing gives on the X2
 
 
+def random_case(rng, *, min_sep):
+    """Six followers and the leader at random, at least ``min_sep`` apart [m]: positions,
+    commands within 5 m/s per axis, a level leader velocity within 1.8 m/s per axis and
+    anchors within 3 m/s of it per axis."""
+    p = random_positions(rng, 6, min_sep=min_sep)
+    v_nom = rng.uniform(-5, 5, (6, 3))
+    v0 = np.array([*rng.uniform(-1.8, 1.8, 2), 0.0])
+    anchor = v0 + rng.uniform(-3, 3, (6, 3))
+    return p, v_nom, v0, anchor
+
+
 def pair_rows(filt, p, v, v0, anchor):
     """Each follower's row margin r_ij^T W (v_i - A_ij) + (c_j / 2) h_ij [m^2/s], A_i0 = v0,
     A_ij = (a_i + a_j) / 2, written out pair by pair (the filter's docstring)."""
@@ -39,10 +50,7 @@ def test_filtered_commands_keep_every_anchored_row(backend):
     rng = np.random.default_rng(11)
     n_mod = 0
     for _ in range(300):
-        p = random_positions(rng, 6, min_sep=1.0)
-        v_nom = rng.uniform(-5, 5, (6, 3))
-        v0 = np.array([*rng.uniform(-1.8, 1.8, 2), 0.0])
-        anchor = v0 + rng.uniform(-3, 3, (6, 3))
+        p, v_nom, v0, anchor = random_case(rng, min_sep=1.0)
         out = filt(p, v_nom, v0, anchor)
         rep = filt.report
         n_mod += rep.modified.sum()
@@ -121,10 +129,7 @@ def test_compiled_and_numpy_filters_agree_with_anchors():
     fb = SafetyFilter(1.1, kappa=KAPPA, vertical_scale=SCALE, backend="numba")
     n_mod = 0
     for _ in range(300):
-        p = random_positions(rng, 6, min_sep=0.8)
-        v_nom = rng.uniform(-5, 5, (6, 3))
-        v0 = np.array([*rng.uniform(-1.8, 1.8, 2), 0.0])
-        anchor = v0 + rng.uniform(-3, 3, (6, 3))
+        p, v_nom, v0, anchor = random_case(rng, min_sep=0.8)
         a, b = fa(p, v_nom, v0, anchor), fb(p, v_nom, v0, anchor)
         np.testing.assert_allclose(a, b, atol=1e-8)
         assert np.array_equal(fa.report.modified, fb.report.modified)
