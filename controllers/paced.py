@@ -46,6 +46,11 @@ same for every pair and uses only starts and slots: every follower that measures
 others' starts (the envelope's 12 m lie within a motion-capture volume) runs the same
 rounds and gets the same via-points, without messages. The collision filter stays on as
 the backstop.
+
+Rotor wash (:func:`wake_exposure`). Where the vehicles fly in each other's wakes, the same
+rounds also move apart, sideways across their relative motion, every pair whose paths put
+the lower vehicle in more than a share of the upper one's wake: a vehicle under another
+needs that much more thrust for as long as it stays there, which grows with T_a.
 """
 
 from __future__ import annotations
@@ -58,6 +63,10 @@ from .reference import ReferenceTracking, braking_gain
 
 #: Samples of the time law at which the planner checks each pair's distance.
 PLAN_SAMPLES = 201
+#: The wake rounds' via-points are kept only where they delay the arrival by at most this
+#: share of T_a (the bisection's tolerance): a vehicle's time in another's wake costs thrust
+#: in proportion to T_a, so it is worth a detour on a long arrival, not a later one on a short.
+WAKE_DELAY = 1e-3
 #: Smallest 4 s (1 - s) at which the planner looks for conflicts (s in [0.08, 0.92]): a
 #: closest approach nearer the ends is the starts' or the slots' own spacing, which a
 #: via-point cannot change and the filter keeps.
@@ -188,17 +197,89 @@ def closing_clearance(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray
     return np.take_along_axis(m, worst[None], axis=0)[0], worst, wr / np.maximum(wn, 1e-12)[..., None]
 
 
+def wake_exposure(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, bumps: np.ndarray,
+                  wake, share_max: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """How much of each vehicle's wake the planned paths put on the vehicles below it.
+
+    ``wake`` = (spread, origin [m], span radius [m]): the rotor-wash model every vehicle
+    flies in (``ptf_mujoco.vehicle.downwash.DownwashModel.coefficients``): vehicle u at
+    height dz > 0 above vehicle l and r beside it pushes l down with the share
+    (1 - exp(-R^2 / sigma^2)) exp(-r^2 / sigma^2) of its thrust, sigma = spread (dz + origin).
+    Over the stretch a via-point can move (4 s (1 - s) >= MIN_LEVER), as
+    :func:`closing_clearance`.
+
+    Returns
+    -------
+    share : (K, K) the largest share of u's thrust on l, indexed [u, l] (0 where u is never
+    above l); worst : (K, K) int, its grid index; direction : (K, K, 3), there, the horizontal
+    unit vector across the pair's relative horizontal motion on u's side (pushing u along it
+    and l against it takes l out of the wake sideways; along the motion would only move the
+    crossing in time): the part of p_u - p_l across the motion, or where that is nil
+    (straight through) the motion turned left, or p_u - p_l itself where the pair does not
+    move sideways; need : (K, K) [m], how much farther apart along ``direction`` the pair
+    must be there for the share to be ``share_max`` (0 where it is already; all 0 without
+    ``share_max``).
+    """
+    spread, origin, span = (float(x) for x in wake)
+    s, pos, vel = relative_paths(t_arrive, rel_starts, slots, bumps)
+    live = 4.0 * s * (1.0 - s) >= MIN_LEVER
+    r = pos[:, :, None] - pos[:, None]  # (S, K, K, 3): [u, l] -> p_u - p_l
+    dz = r[..., 2]
+    rh2 = r[..., 0] ** 2 + r[..., 1] ** 2
+    sig2 = (spread * (np.maximum(dz, 0.0) + origin)) ** 2
+    share = np.where(dz > 0.0, -np.expm1(-span * span / sig2) * np.exp(-rh2 / sig2), 0.0)
+    share[~live] = 0.0
+    worst = share.argmax(axis=0)
+    # the direction, only where it is asked for: at each pair's worst sample
+    k = len(rel_starts)
+    u, lo = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    rw = pos[worst, u] - pos[worst, lo]  # (K, K, 3)
+    vw = vel[worst, u] - vel[worst, lo]
+    rh = rw.copy()
+    rh[..., 2] = 0.0
+    vw[..., 2] = 0.0
+    vn = np.linalg.norm(vw, axis=-1)[..., None]
+    vhat = vw / np.maximum(vn, 1e-12)
+    along = np.einsum("...k,...k->...", rh, vhat)
+    across = rh - along[..., None] * vhat
+    an = np.linalg.norm(across, axis=-1)[..., None]
+    left = np.stack([-vhat[..., 1], vhat[..., 0], np.zeros((k, k))], axis=-1)
+    moving = vn > 1e-9
+    rn = np.linalg.norm(rh, axis=-1)[..., None]
+    still = np.where(rn > 1e-6, rh / np.maximum(rn, 1e-12), [1.0, 0.0, 0.0])
+    direction = np.where(moving, np.where(an > 1e-6, across / np.maximum(an, 1e-12), left), still)
+    top = np.take_along_axis(share, worst[None], axis=0)[0]
+    need = np.zeros((k, k))
+    if share_max is not None:
+        # the distance beside at which the share is share_max, at this height: r^2 = sigma^2 ln(A / share_max)
+        sw = np.take_along_axis(sig2, worst[None], axis=0)[0]
+        amp = -np.expm1(-span * span / sw)
+        r_need2 = sw * np.log(np.maximum(amp / share_max, 1.0))
+        a2 = np.where(moving[..., 0], along * along, 0.0)  # what the push does not change
+        gone = np.where(moving[..., 0], an[..., 0], rn[..., 0])
+        need = np.where(top > share_max, np.sqrt(np.maximum(r_need2 - a2, 0.0)) - gone, 0.0)
+        need = np.maximum(need, 0.0)
+    return top, worst, direction, need
+
+
 def plan_via_points(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, distance: float,
-                    w: np.ndarray, *, step: float = 0.05, rounds: int = 200, max_via: float = 3.0
+                    w: np.ndarray, *, step: float = 0.05, rounds: int = 200, max_via: float = 3.0,
+                    wake=None, wake_share: float | None = None
                     ) -> tuple[np.ndarray, list[tuple[int, int]], int]:
-    """Via-points that keep every pair of paced paths outside ``distance`` while it closes in.
+    """Via-points that keep every pair of paced paths outside ``distance`` while it closes in,
+    and, with ``wake``, every vehicle out of the strongest part of the others' wakes.
 
     Each round, every pair whose :func:`closing_clearance` is negative pushes its two paths
     apart at its worst sample, along W r / |W r| there: each follower by ``step`` / 2 over
     the lever 4 s (1 - s) (the via-point's share of the path at that sample), the leader
-    not at all (a follower yields to it in full). The rounds repeat until no pair is left or
-    ``rounds`` are spent; a follower whose via-point has reached ``max_via`` moves no more
-    (the filter takes what is left).
+    not at all (a follower yields to it in full). With ``wake`` (as :func:`wake_exposure`
+    takes it) and ``wake_share``, every pair whose :func:`wake_exposure` is above
+    ``wake_share`` of the upper one's thrust pushes apart the same way, sideways (the wake is
+    narrow and long: a vehicle leaves it sideways), by what :func:`wake_exposure` says it
+    takes at the worst sample plus ``step``. The rounds repeat until no pair
+    is left or ``rounds`` are spent; a follower whose via-point has reached ``max_via``
+    moves no more (the filter takes what is left).
 
     Parameters
     ----------
@@ -216,33 +297,52 @@ def plan_via_points(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, 
     bumps : (K, 3) ndarray
         c_k [m] (row 0 zero).
     conflicts : list of (j, k)
-        The pairs that closed in within the distance without via-points (0 = the leader).
+        The pairs that closed in within the distance without via-points (0 = the leader),
+        then (with ``wake``) the ordered pairs (upper, lower) whose wake was above the share.
     left : int
-        Pairs that still do.
+        Pairs that still do (either way).
     """
     k = len(rel_starts)
     bumps = np.zeros((k, 3))
     iu = np.triu_indices(k, 1)
-    margin, worst, grad = closing_clearance(t_arrive, rel_starts, slots, bumps, distance, w)
+    off = ~np.eye(k, dtype=bool)
+    washing = wake is not None and wake_share is not None
+
+    def assess(bumps):
+        out = closing_clearance(t_arrive, rel_starts, slots, bumps, distance, w)
+        return out + (wake_exposure(t_arrive, rel_starts, slots, bumps, wake, wake_share) if washing
+                      else (None,) * 4)
+
+    margin, worst, grad, wash, wworst, wdir, wneed = assess(bumps)
     conflicts = [(int(a), int(b)) for a, b in zip(*iu) if margin[a, b] < 0]
+    if washing:
+        conflicts += [(int(a), int(b)) for a, b in zip(*np.nonzero(off & (wash > wake_share)))]
     s_grid = min_jerk(np.linspace(0.0, 1.0, PLAN_SAMPLES))[0]
     for _ in range(rounds):
         big = np.linalg.norm(bumps, axis=1) >= max_via
         bad = (margin[iu] < 0) & ~big[iu[0]] & ~big[iu[1]]
-        if not bad.any():
-            break
         a, b = iu[0][bad], iu[1][bad]
         idx = worst[a, b]
         g = grad[idx, a, b]  # (P, 3): opens the pair's distance
+        size = np.full(a.size, step)
+        if washing:  # (upper, lower) pairs in each other's wake: apart sideways, by what it takes
+            ua, lb = np.nonzero(off & (wash > wake_share) & ~big[:, None] & ~big[None, :])
+            a, b = np.concatenate([a, ua]), np.concatenate([b, lb])
+            idx = np.concatenate([idx, wworst[ua, lb]])
+            g = np.concatenate([g, wdir[ua, lb]])
+            size = np.concatenate([size, np.maximum(wneed[ua, lb], 0.0) + step])
+        if a.size == 0:
+            break
         sv = s_grid[idx]
         lever = np.maximum(4.0 * sv * (1.0 - sv), MIN_LEVER)
-        share = np.where(a == 0, 0.0, 0.5)[:, None]  # the leader keeps its path
-        push = (step / lever)[:, None] * g
+        # the leader keeps its path: a follower yields in full, on either side of the pair
+        share = np.where(a == 0, 0.0, np.where(b == 0, 1.0, 0.5))[:, None]
+        push = (size / lever)[:, None] * g
         np.add.at(bumps, a, share * push)
         np.add.at(bumps, b, -(1.0 - share) * push)
         bumps[0] = 0.0
-        margin, worst, grad = closing_clearance(t_arrive, rel_starts, slots, bumps, distance, w)
-    left = int(np.sum(margin[iu] < 0))
+        margin, worst, grad, wash, wworst, wdir, wneed = assess(bumps)
+    left = int(np.sum(margin[iu] < 0)) + (int(np.sum(off & (wash > wake_share))) if washing else 0)
     return bumps, conflicts, left
 
 
@@ -423,6 +523,12 @@ class PacedTracking(ReferenceTracking):
         #: How far ahead the time law's velocity is fed forward [s]: the velocity loop's lag at
         #: its bandwidth, 1 / omega_v (set by the realisation); 0: none.
         self.lead = 0.0
+        #: The rotor wash the vehicles fly in, (spread, origin [m], span radius [m]) as
+        #: :func:`wake_exposure` takes it, and the largest share of a vehicle's thrust its wake
+        #: may put on another below it along the planned paths (:func:`plan_via_points`);
+        #: None: the plan does not look at the wakes.
+        self.wake = None
+        self.wake_share = None
         self.offsets = np.asarray(offsets, dtype=float)
         self.distance = None if distance is None else float(distance)
         self.metric = np.asarray(metric, dtype=float)
@@ -463,18 +569,37 @@ class PacedTracking(ReferenceTracking):
             bumps, conflicts, left = plan_via_points_centralised(self.t_arrive, rel, slots, self.distance,
                                                                  self.metric, info=info)
             self.bumps = bumps[1:]
-        elif plan3:
+        washing = plan3 and not central and self.wake is not None and self.wake_share is not None
+
+        def arrive(bumps):
+            if dim == 3 and any(x is not None for x in limits):
+                return arrival_time(self.t_pace, rel, slots, bumps, limits, self.leader_plan)
+            return self.t_pace
+
+        kept = False
+        if washing:  # the wakes too, where that does not delay the arrival
+            wash_bumps, wash_conflicts, wash_left = plan_via_points(
+                self.t_arrive, rel, slots, self.distance, self.metric, wake=self.wake, wake_share=self.wake_share)
+            t_wash = arrive(wash_bumps)
+            kept = t_wash <= self.t_pace * (1.0 + WAKE_DELAY)  # (no plan arrives before the pace's)
+        if plan3 and not central and not kept:
             bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
-            self.bumps = bumps[1:]
-        elapsed = time.perf_counter() - clock
+            self.bumps, self.t_arrive = bumps[1:], arrive(bumps)
+            kept = washing and t_wash <= self.t_arrive * (1.0 + WAKE_DELAY)
+        elif not kept:
+            self.t_arrive = arrive(np.vstack([np.zeros(dim), self.bumps]))
+        if kept:
+            self.bumps, conflicts, left, self.t_arrive = wash_bumps[1:], wash_conflicts, wash_left, t_wash
+        elapsed = time.perf_counter() - clock  # (the planner and the arrival)
         every = np.vstack([np.zeros(dim), self.bumps])  # the via-points with the leader's row (zero)
-        if dim == 3 and any(x is not None for x in limits):
-            self.t_arrive = arrival_time(self.t_pace, rel, slots, every, limits, self.leader_plan)
         self.plan.update(t_arrive=self.t_arrive, t_pace=self.t_pace, lead=self.lead,
                          # the bounds T_a kept to, on the vehicles' own motion or relative to the leader
                          path_limits=[None if x is None else float(x) for x in limits],
                          limits_frame="own" if self.leader_plan is not None else "leader",
                          deconfliction=self.deconfliction if plan3 else "none",
+                         # the wake's share the plan kept to (None: not looked at, or dropped
+                         # because keeping to it would have delayed the arrival: wake_kept False)
+                         wake_share=self.wake_share if kept else None, wake_kept=kept if washing else None,
                          planning_distance=self.distance, conflicts=[list(c) for c in conflicts],
                          conflicts_left=left, max_via_point=float(np.linalg.norm(self.bumps, axis=1).max()))
         if plan3:

@@ -18,6 +18,7 @@ from ptf_controllers.paced import (
     path_peaks,
     plan_via_points,
     relative_paths,
+    wake_exposure,
 )
 from ptf_controllers.ptf import PTFLaw
 from ptf_mujoco.base.errors import ScenarioError
@@ -102,14 +103,14 @@ def test_the_flown_plan_keeps_the_vehicles_own_speeds_within_their_share():
     # velocity keep within realise.PACE_SPEED_SHARE (0.9) of the speed, climb and tilt limits
     # (the same 201-sample grid), and where T_a was stretched one of them is at its share
     from ptf_mujoco.flight.feasibility import VehicleEnvelope, flown_for
-    from ptf_mujoco.flight.realise import PACE_SPEED_SHARE
+    from ptf_mujoco.flight.realise import PACE_SPEED_SHARE, PLAN_WAKE_SHARE
     from ptf_mujoco.flight.runner import make_plant
 
     base = load_scenario(SCENARIOS / "hexagon_paced.toml")
     env = VehicleEnvelope.of(make_plant(base))
     limits = np.array([env.speed_max, env.vspeed_max, env.accel_max]) * PACE_SPEED_SHARE
     rng = np.random.default_rng(11)
-    stretched = 0
+    stretched = kept = 0
     for _ in range(6):
         sc = dataclasses.replace(base, follower_positions=base.leader_position + _envelope_start(rng)[1:])
         flown = flown_for(sc, sc.controllers[0], env)
@@ -121,6 +122,9 @@ def test_the_flown_plan_keeps_the_vehicles_own_speeds_within_their_share():
         slots = np.vstack([np.zeros(3), tr.offsets])
         bumps = np.vstack([np.zeros(3), tr.bumps])
         assert tr.plan["limits_frame"] == "own"
+        # hexagon_paced flies in the rotor wash: the plan kept out of it where that cost no time
+        assert tr.plan["wake_share"] == (PLAN_WAKE_SHARE if tr.plan["wake_kept"] else None)
+        kept += tr.plan["wake_kept"]
         np.testing.assert_allclose(tr.plan["path_limits"], limits, rtol=1e-12)
         peaks = np.array(path_peaks(tr.t_arrive, rel, slots, bumps, leader=tr.leader_plan))
         assert np.all(peaks <= limits * (1 + 1e-9)), (peaks, limits)
@@ -128,6 +132,7 @@ def test_the_flown_plan_keeps_the_vehicles_own_speeds_within_their_share():
             stretched += 1
             assert np.max(peaks / limits) >= 1 - 1e-3, peaks / limits  # the bisection's rtol, and the grid
     assert stretched >= 1  # (hexagon_paced's T_p = 5 s stretches some envelope starts)
+    assert kept >= 1
 
 
 def test_the_feed_forward_leads_the_time_law_by_the_lead():
@@ -213,6 +218,85 @@ def test_the_planned_paths_keep_every_closing_pair_outside_the_distance():
             # 3 m/s x 21 ms = 6 cm (the paths' relative speed at T_a = 4.2 s, via-points included)
             assert worst >= dist - 0.06
     assert cleared >= 38
+
+
+def _wake():
+    """hexagon_case1's wake model (the X2's span radius) and its coefficients."""
+    from ptf_mujoco.vehicle.downwash import DownwashModel
+
+    model = DownwashModel(span_radius=0.358)
+    return model, model.coefficients
+
+
+def test_the_wake_exposure_is_the_downwash_models_share():
+    # two followers holding still relative to the leader (start = slot), one 1.2 m above and
+    # 0.4 m beside the other: the share on the lower one is DownwashModel.fraction(1.2, 0.4) at
+    # every sample, indexed [upper, lower], nothing the other way; the direction is the
+    # horizontal unit vector from the lower to the upper one
+    model, wake = _wake()
+    rel = np.array([[0, 0, 0], [0.4, 0.0, 1.2], [0.0, 0.0, 0.0]]) + [0.0, 5.0, 0.0]
+    rel[0] = 0.0
+    share, _, direction, need = wake_exposure(4.0, rel, rel, np.zeros((3, 3)), wake, share_max=0.05)
+    assert share[1, 2] == pytest.approx(float(model.fraction(1.2, 0.4)), rel=1e-12)
+    assert share[2, 1] == 0.0
+    np.testing.assert_allclose(direction[1, 2], [1.0, 0.0, 0.0], atol=1e-12)
+    # and how much farther beside it must be for 0.05: where fraction(1.2, r) = 0.05
+    assert float(model.fraction(1.2, 0.4 + need[1, 2])) == pytest.approx(0.05, rel=1e-9)
+    assert need[2, 1] == 0.0
+
+
+def test_the_plan_moves_a_vehicle_out_of_the_wake_it_would_cross_under():
+    # follower 2 flies under follower 1's path, 1.5 m below it (outside the filter's distance
+    # in its metric, so no distance conflict), crossing straight beneath it mid-way: a share of
+    # 0.21 at the crossing. With the wake the plan pushes the pair apart sideways, half each,
+    # by what it takes at the worst sample plus the rounds' step (5 cm at the lever), until no
+    # sample of the stretch a via-point moves is above the share, every via-point horizontal.
+    model, wake = _wake()
+    w = np.array([1.0, 1.0, 1.914**2])
+    rel = np.array([[0, 0, 0], [-3.0, 6.0, 1.5], [3.0, 6.0, 0.0]])
+    slots = np.array([[0, 0, 0], [3.0, 6.0, 1.5], [-3.0, 6.0, 0.0]])
+    bare, _, left0 = plan_via_points(4.0, rel, slots, 1.21, w)
+    assert left0 == 0 and np.all(bare == 0.0)
+    assert wake_exposure(4.0, rel, slots, bare, wake)[0][1, 2] > 0.2
+    bumps, conflicts, left = plan_via_points(4.0, rel, slots, 1.21, w, wake=wake, wake_share=0.1)
+    assert (1, 2) in conflicts and left == 0
+    assert wake_exposure(4.0, rel, slots, bumps, wake)[0][1, 2] <= 0.1
+    np.testing.assert_allclose(bumps[:, 2], 0.0, atol=1e-15)
+    np.testing.assert_allclose(bumps[1], -bumps[2], atol=1e-12)
+    # the share just passed: the pair is at most one step's push (0.05 m at the lever) beyond
+    # where the share is 0.1, that is |c_1 - c_2| lever < the crossing's width there + 0.05
+    sigma = model.width(1.5)
+    need = sigma * np.sqrt(np.log(-np.expm1(-model.span_radius**2 / sigma**2) / 0.1))
+    assert np.linalg.norm(bumps[1] - bumps[2]) <= need + 0.05 + 1e-9
+
+
+def test_the_wake_rounds_are_kept_only_where_they_do_not_delay_the_arrival():
+    # the crossing above on a tracker: with no limits, T_a stays the pace's and the plan keeps
+    # the wake's via-points; with an acceleration limit that the straight paths just meet at
+    # the pace (a still leader), the sideways detour adds its own acceleration where theirs
+    # peaks and would stretch T_a, so the plan drops it and flies the distance rounds'
+    # via-points (none here)
+    _, wake = _wake()
+    topo = Topology(np.zeros((2, 2)), np.array([1.0, 1.0]))
+    law = PTFLaw(topo, c=1.0, alpha=1.5, sign="tanh", boundary_layer=0.01)
+    leader = np.array([0.0, 0.0, 3.0])
+    start = leader + np.array([[-3.0, 6.0, 1.5], [3.0, 6.0, 0.0]])
+    slots = np.array([[3.0, 6.0, 1.5], [-3.0, 6.0, 0.0]])
+    rel = np.vstack([np.zeros(3), start - leader])
+    straight = path_peaks(4.0, rel, np.vstack([np.zeros(3), slots]), np.zeros((3, 3)), leader=_steady((0, 0, 0)))[2]
+    for limit, kept in ((None, True), (straight * (1 + 1e-9), False)):
+        tr = PacedTracking(law, topo, h_max=0.01, track_gain=2.0, brake_accel=1e12, t_arrive=4.0, offsets=slots,
+                           distance=1.21, metric=(1.0, 1.0, 1.914**2))
+        tr.wake, tr.wake_share = wake, 0.1
+        tr.accel_limit, tr.leader_plan = limit, _steady((0, 0, 0))
+        tr.reset(start - slots)
+        tr(0.0, 0.01, start - slots, leader)
+        assert tr.plan["wake_kept"] is kept
+        assert tr.t_arrive == pytest.approx(4.0, rel=1e-3)
+        if kept:
+            assert tr.plan["wake_share"] == 0.1 and np.linalg.norm(tr.bumps, axis=1).min() > 0.1
+        else:
+            assert tr.plan["wake_share"] is None and np.all(tr.bumps == 0.0)
 
 
 def test_closing_clearance_ignores_pairs_that_open():

@@ -290,7 +290,7 @@ def flown_for(scenario, spec, envelope: VehicleEnvelope, *, tp: float | None = N
         if spacing is not None:
             spec = dataclasses.replace(spec, safety_vertical_scale=spacing)
     flown = build_flown(spec, scenario, dt=envelope.dt, inner_bandwidth=envelope.inner_bandwidth,
-                        accel_max=envelope.accel_max)
+                        accel_max=envelope.accel_max, downwash=envelope.downwash)
     if spec.safety == "cbf":
         info = flown.flown["safety"]
         info["vertical_scale_from"] = "default" if spacing is None and spec.safety_vertical_from == "downwash" \

@@ -304,11 +304,14 @@ def _kernel_for(law):
 
 
 def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
-                inner_bandwidth: float | None = None, accel_max: float | None = None) -> Flown:
+                inner_bandwidth: float | None = None, accel_max: float | None = None,
+                downwash=None) -> Flown:
     """The law of a spec and its realisation, with the safety filter where asked for.
 
     ``inner_bandwidth`` [rad/s] is the velocity loop's -3 dB bandwidth and ``accel_max``
-    [m/s^2] the largest horizontal acceleration the tilt limit allows (vehicles only).
+    [m/s^2] the largest horizontal acceleration the tilt limit allows (vehicles only);
+    ``downwash``, the wake the vehicles fly in (a ``DownwashModel``, None: none), is what
+    the paced plan keeps the vehicles out of.
     """
     flown = _law_and_realisation(spec, scenario, dt=dt, inner_bandwidth=inner_bandwidth, accel_max=accel_max)
     if spec.safety == "cbf":
@@ -319,7 +322,7 @@ def build_flown(spec: ControllerSpec, scenario: Scenario, *, dt: float,
     else:
         flown.flown["safety"] = {"mode": "none"}
     if flown.realisation == "paced":
-        _plan_against(flown, scenario, accel_max, inner_bandwidth)
+        _plan_against(flown, scenario, accel_max, inner_bandwidth, downwash)
     flown.kernel = _command_kernel(flown)
     if flown.kernel is not None:
         flown._offsets_c = np.ascontiguousarray(scenario.offsets, dtype=float)
@@ -349,6 +352,18 @@ PLAN_VERTICAL = 1.5
 PACE_SPEED_SHARE = 0.9
 
 
+#: The largest share of a vehicle's thrust its wake may put on another below it along the
+#: paced paths: above it the plan moves the pair apart sideways (where that does not delay the
+#: arrival, ``paced.WAKE_DELAY``). Chosen on 100 starts of the tuning seed (2), 11 s runs: the
+#: median rotor energy at T_p = 4 / 7 / 10 s was 757.8 / 750.2 / 750.2 J without it (10 s
+#: below 7 s for 47 % of the starts; 745.6 / 744.2 J at 7 / 10 s without downwash, on seed
+#: 37's first 100 starts); with rounds that pushed 5 cm at a time, 757.9 / 748.8 / 748.0 J at
+#: 0.1 (66 %) and 757.9 / 748.2 / 746.6 J at 0.05 (82 %); with the pushes by what the wake
+#: model says it takes (what ships, 7 times faster), 758.1 / 748.2 / 746.3 J at 0.05 (83 %).
+#: All 100 settled by T_p with no contact in each; 0.05 without the delay rule settled 94.
+PLAN_WAKE_SHARE = 0.05
+
+
 def _leader_plan(velocity):
     """t (S,) -> (velocity, acceleration) (S, 3) of a leader's planned velocity signal."""
     def plan(t):
@@ -357,11 +372,13 @@ def _leader_plan(velocity):
     return plan
 
 
-def _plan_against(flown: Flown, scenario: Scenario, accel_max: float | None, inner_bandwidth: float | None) -> None:
+def _plan_against(flown: Flown, scenario: Scenario, accel_max: float | None, inner_bandwidth: float | None,
+                  downwash=None) -> None:
     """Give the paced tracker the filter's metric and its planning distance (none without a
     filter), the speeds and acceleration it may plan with (on vehicles: the scenario's
     [mujoco] table; none on the kinematic plant), the leader's planned motion, which those
-    bound with the paths', and the lead of its feed-forward, 1 / omega_v."""
+    bound with the paths', the lead of its feed-forward, 1 / omega_v, and the wake it keeps
+    the vehicles out of (PLAN_WAKE_SHARE; none without downwash)."""
     tr = flown.tracker
     tr.lead = 0.0 if inner_bandwidth is None else 1.0 / inner_bandwidth
     vehicles = scenario.mujoco
@@ -371,6 +388,8 @@ def _plan_against(flown: Flown, scenario: Scenario, accel_max: float | None, inn
         if accel_max is not None:
             tr.accel_limit = PACE_SPEED_SHARE * accel_max
         tr.leader_plan = _leader_plan(scenario.leader_velocity)
+    if downwash is not None:
+        tr.wake, tr.wake_share = tuple(float(x) for x in downwash.coefficients), PLAN_WAKE_SHARE
     if flown.safety is not None:
         tr.distance = PLAN_MARGIN * flown.safety.distance
         # vertically the plan keeps PLAN_VERTICAL times the filter's own spacing D / s
