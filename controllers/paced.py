@@ -64,8 +64,11 @@ from .reference import ReferenceTracking, braking_gain
 #: Samples of the time law at which the planner checks each pair's distance.
 PLAN_SAMPLES = 201
 #: The wake rounds' via-points are kept only where they delay the arrival by at most this
-#: share of T_a (the bisection's tolerance): a vehicle's time in another's wake costs thrust
-#: in proportion to T_a, so it is worth a detour on a long arrival, not a later one on a short.
+#: share of T_a (the bisection's tolerance), and leave no more pairs within the planning
+#: distance than the plan without them: a vehicle's time in another's wake costs thrust in
+#: proportion to T_a, so it is worth a detour on a long arrival, not a later one on a short,
+#: and never a pair brought closer. Their pushes stop at via-points as large as the planning
+#: distance (``plan_via_points``'s ``wake_via``).
 WAKE_DELAY = 1e-3
 #: Smallest 4 s (1 - s) at which the planner looks for conflicts (s in [0.08, 0.92]): a
 #: closest approach nearer the ends is the starts' or the slots' own spacing, which a
@@ -265,7 +268,7 @@ def wake_exposure(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, bu
 
 def plan_via_points(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, distance: float,
                     w: np.ndarray, *, step: float = 0.05, rounds: int = 200, max_via: float = 3.0,
-                    wake=None, wake_share: float | None = None
+                    wake=None, wake_share: float | None = None, wake_via: float | None = None
                     ) -> tuple[np.ndarray, list[tuple[int, int]], int]:
     """Via-points that keep every pair of paced paths outside ``distance`` while it closes in,
     and, with ``wake``, every vehicle out of the strongest part of the others' wakes.
@@ -279,7 +282,9 @@ def plan_via_points(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, 
     narrow and long: a vehicle leaves it sideways), by what :func:`wake_exposure` says it
     takes at the worst sample plus ``step``. The rounds repeat until no pair
     is left or ``rounds`` are spent; a follower whose via-point has reached ``max_via``
-    moves no more (the filter takes what is left).
+    moves no more (the filter takes what is left), and none moves for a wake once its
+    via-point has reached ``wake_via`` (default ``max_via``): a wake that will not let go
+    (a vehicle coming down onto another) must not use up the room the distance needs.
 
     Parameters
     ----------
@@ -326,7 +331,8 @@ def plan_via_points(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, 
         g = grad[idx, a, b]  # (P, 3): opens the pair's distance
         size = np.full(a.size, step)
         if washing:  # (upper, lower) pairs in each other's wake: apart sideways, by what it takes
-            ua, lb = np.nonzero(off & (wash > wake_share) & ~big[:, None] & ~big[None, :])
+            far = np.linalg.norm(bumps, axis=1) >= (max_via if wake_via is None else wake_via)
+            ua, lb = np.nonzero(off & (wash > wake_share) & ~far[:, None] & ~far[None, :])
             a, b = np.concatenate([a, ua]), np.concatenate([b, lb])
             idx = np.concatenate([idx, wworst[ua, lb]])
             g = np.concatenate([g, wdir[ua, lb]])
@@ -576,16 +582,21 @@ class PacedTracking(ReferenceTracking):
                 return arrival_time(self.t_pace, rel, slots, bumps, limits, self.leader_plan)
             return self.t_pace
 
+        def inside(bumps):  # pairs the plan leaves within the distance
+            return int(np.sum(closing_clearance(self.t_pace, rel, slots, bumps, self.distance, self.metric)[0] < 0))
+
         kept = False
-        if washing:  # the wakes too, where that does not delay the arrival
+        if washing:  # the wakes too, where that neither delays the arrival nor leaves a pair inside
             wash_bumps, wash_conflicts, wash_left = plan_via_points(
-                self.t_arrive, rel, slots, self.distance, self.metric, wake=self.wake, wake_share=self.wake_share)
-            t_wash = arrive(wash_bumps)
-            kept = t_wash <= self.t_pace * (1.0 + WAKE_DELAY)  # (no plan arrives before the pace's)
+                self.t_arrive, rel, slots, self.distance, self.metric, wake=self.wake, wake_share=self.wake_share,
+                wake_via=self.distance)
+            t_wash, wash_inside = arrive(wash_bumps), inside(wash_bumps)
+            # (no plan arrives before the pace's, nor leaves fewer than none inside)
+            kept = t_wash <= self.t_pace * (1.0 + WAKE_DELAY) and wash_inside == 0
         if plan3 and not central and not kept:
             bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
             self.bumps, self.t_arrive = bumps[1:], arrive(bumps)
-            kept = washing and t_wash <= self.t_arrive * (1.0 + WAKE_DELAY)
+            kept = washing and t_wash <= self.t_arrive * (1.0 + WAKE_DELAY) and wash_inside <= inside(bumps)
         elif not kept:
             self.t_arrive = arrive(np.vstack([np.zeros(dim), self.bumps]))
         if kept:

@@ -125,6 +125,9 @@ def test_the_flown_plan_keeps_the_vehicles_own_speeds_within_their_share():
         # hexagon_paced flies in the rotor wash: the plan kept out of it where that cost no time
         assert tr.plan["wake_share"] == (PLAN_WAKE_SHARE if tr.plan["wake_kept"] else None)
         kept += tr.plan["wake_kept"]
+        if tr.plan["wake_kept"]:  # and never at the cost of a pair within the planning distance
+            margin = closing_clearance(tr.t_pace, rel, slots, bumps, tr.distance, tr.metric)[0]
+            assert np.all(margin >= 0.0), margin
         np.testing.assert_allclose(tr.plan["path_limits"], limits, rtol=1e-12)
         peaks = np.array(path_peaks(tr.t_arrive, rel, slots, bumps, leader=tr.leader_plan))
         assert np.all(peaks <= limits * (1 + 1e-9)), (peaks, limits)
@@ -263,6 +266,11 @@ def test_the_plan_moves_a_vehicle_out_of_the_wake_it_would_cross_under():
     assert wake_exposure(4.0, rel, slots, bumps, wake)[0][1, 2] <= 0.1
     np.testing.assert_allclose(bumps[:, 2], 0.0, atol=1e-15)
     np.testing.assert_allclose(bumps[1], -bumps[2], atol=1e-12)
+    # a follower whose via-point has reached wake_via moves no more for a wake (0: none does,
+    # and the plan is the distance rounds' alone)
+    capped, _, capped_left = plan_via_points(4.0, rel, slots, 1.21, w, wake=wake, wake_share=0.1, wake_via=0.0)
+    np.testing.assert_array_equal(capped, bare)
+    assert capped_left == 1  # (the pair left in the wake)
     # the share just passed: the pair is at most one step's push (0.05 m at the lever) beyond
     # where the share is 0.1, that is |c_1 - c_2| lever < the crossing's width there + 0.05
     sigma = model.width(1.5)

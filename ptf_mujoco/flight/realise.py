@@ -359,8 +359,10 @@ PACE_SPEED_SHARE = 0.9
 #: below 7 s for 47 % of the starts; 745.6 / 744.2 J at 7 / 10 s without downwash, on seed
 #: 37's first 100 starts); with rounds that pushed 5 cm at a time, 757.9 / 748.8 / 748.0 J at
 #: 0.1 (66 %) and 757.9 / 748.2 / 746.6 J at 0.05 (82 %); with the pushes by what the wake
-#: model says it takes (what ships, 7 times faster), 758.1 / 748.2 / 746.3 J at 0.05 (83 %).
-#: All 100 settled by T_p with no contact in each; 0.05 without the delay rule settled 94.
+#: model says it takes (7 times faster), 758.1 / 748.2 / 746.3 J at 0.05 (83 %), and with
+#: them capped at the planning distance and no pair left inside (what ships), 758.2 / 748.3 /
+#: 746.8 J (74 %). All 100 settled by T_p with no contact in each; 0.05 without the delay
+#: rule settled 94.
 PLAN_WAKE_SHARE = 0.05
 
 
