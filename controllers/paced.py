@@ -324,19 +324,20 @@ def plan_via_points(t_arrive: float, rel_starts: np.ndarray, slots: np.ndarray, 
         conflicts += [(int(a), int(b)) for a, b in zip(*np.nonzero(off & (wash > wake_share)))]
     s_grid = min_jerk(np.linspace(0.0, 1.0, PLAN_SAMPLES))[0]
     for _ in range(rounds):
-        big = np.linalg.norm(bumps, axis=1) >= max_via
+        sizes = np.linalg.norm(bumps, axis=1)
+        big = sizes >= max_via
         bad = (margin[iu] < 0) & ~big[iu[0]] & ~big[iu[1]]
         a, b = iu[0][bad], iu[1][bad]
         idx = worst[a, b]
         g = grad[idx, a, b]  # (P, 3): opens the pair's distance
         size = np.full(a.size, step)
         if washing:  # (upper, lower) pairs in each other's wake: apart sideways, by what it takes
-            far = np.linalg.norm(bumps, axis=1) >= (max_via if wake_via is None else wake_via)
+            far = sizes >= (max_via if wake_via is None else wake_via)
             ua, lb = np.nonzero(off & (wash > wake_share) & ~far[:, None] & ~far[None, :])
             a, b = np.concatenate([a, ua]), np.concatenate([b, lb])
             idx = np.concatenate([idx, wworst[ua, lb]])
             g = np.concatenate([g, wdir[ua, lb]])
-            size = np.concatenate([size, np.maximum(wneed[ua, lb], 0.0) + step])
+            size = np.concatenate([size, wneed[ua, lb] + step])  # (need >= 0)
         if a.size == 0:
             break
         sv = s_grid[idx]
@@ -582,8 +583,9 @@ class PacedTracking(ReferenceTracking):
                 return arrival_time(self.t_pace, rel, slots, bumps, limits, self.leader_plan)
             return self.t_pace
 
-        def inside(bumps):  # pairs the plan leaves within the distance
-            return int(np.sum(closing_clearance(self.t_pace, rel, slots, bumps, self.distance, self.metric)[0] < 0))
+        def inside(bumps):  # pairs the plan leaves within the distance (plan_via_points' ``left`` without wakes)
+            margin = closing_clearance(self.t_pace, rel, slots, bumps, self.distance, self.metric)[0]
+            return int(np.sum(margin[np.triu_indices(len(rel), 1)] < 0))
 
         kept = False
         if washing:  # the wakes too, where that neither delays the arrival nor leaves a pair inside
@@ -596,7 +598,7 @@ class PacedTracking(ReferenceTracking):
         if plan3 and not central and not kept:
             bumps, conflicts, left = plan_via_points(self.t_arrive, rel, slots, self.distance, self.metric)
             self.bumps, self.t_arrive = bumps[1:], arrive(bumps)
-            kept = washing and t_wash <= self.t_arrive * (1.0 + WAKE_DELAY) and wash_inside <= inside(bumps)
+            kept = washing and t_wash <= self.t_arrive * (1.0 + WAKE_DELAY) and wash_inside <= left
         elif not kept:
             self.t_arrive = arrive(np.vstack([np.zeros(dim), self.bumps]))
         if kept:
